@@ -1,0 +1,74 @@
+//! Communication between ranks: the one trait every stage talks to, and its
+//! implementations. Nothing outside this module names MPI.
+//!
+//! The trait is deliberately small: a few exact global reductions that steer
+//! decisions, one exclusive scan for output offsets, and one neighbour
+//! exchange of opaque byte buffers on which the ghost exchange is written
+//! once (see `crate::ghost`). A single-process run uses [`Local`], which
+//! never sends a message.
+
+mod local;
+#[cfg(feature = "mpi")]
+mod mpi_impl;
+
+pub use local::Local;
+#[cfg(feature = "mpi")]
+pub use mpi_impl::{Mpi, MpiUniverse};
+
+/// Messages exchanged with the two slab neighbours in one call.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct NeighbourMessages {
+    /// Bytes received from (or, when sending, destined for) the lower neighbour.
+    pub lower: Vec<u8>,
+    /// Bytes received from (or, when sending, destined for) the upper neighbour.
+    pub upper: Vec<u8>,
+}
+
+/// The operations packgen needs from a set of cooperating ranks.
+///
+/// Every method is collective: all ranks call it in the same order. Reductions
+/// are over integers or use max/min so that their results are bit-identical
+/// whatever the number of ranks.
+pub trait Comm: Sync {
+    /// This rank's index, `0..size()`.
+    fn rank(&self) -> usize;
+    /// Number of ranks.
+    fn size(&self) -> usize;
+    /// Sum of a `u64` over all ranks.
+    fn sum_u64(&self, value: u64) -> u64;
+    /// Sum of a `u128` over all ranks (exact fixed-point volume sums).
+    fn sum_u128(&self, value: u128) -> u128;
+    /// Maximum of an `f64` over all ranks.
+    fn max_f64(&self, value: f64) -> f64;
+    /// Minimum of an `f64` over all ranks.
+    fn min_f64(&self, value: f64) -> f64 {
+        -self.max_f64(-value)
+    }
+    /// Maximum of a `u64` over all ranks.
+    fn max_u64(&self, value: u64) -> u64;
+    /// True on every rank if `flag` is true on any rank.
+    fn any(&self, flag: bool) -> bool {
+        self.max_u64(flag as u64) != 0
+    }
+    /// Sum of `value` over the ranks below this one (0 on rank 0).
+    fn exclusive_scan_u64(&self, value: u64) -> u64;
+    /// Gathers one `u64` per rank on every rank, in rank order.
+    fn all_gather_u64(&self, value: u64) -> Vec<u64>;
+    /// Sends `outgoing.lower` to rank `lower` and `outgoing.upper` to rank
+    /// `upper`, and returns what those ranks sent towards this one. A `None`
+    /// neighbour (a wall) sends and receives nothing. `lower` and `upper` may
+    /// be the same rank (two ranks, periodic), but are never this rank.
+    fn exchange_with_neighbours(
+        &self,
+        lower: Option<usize>,
+        upper: Option<usize>,
+        outgoing: NeighbourMessages,
+    ) -> NeighbourMessages;
+    /// Hands the parallel-file settings to an HDF5 file-access builder when
+    /// the ranks write one file together; a single process does nothing.
+    fn configure_file_access(&self, _builder: &mut hdf5::plist::FileAccessBuilder) {}
+    /// True when file I/O is shared by several processes (collective transfers).
+    fn parallel_io(&self) -> bool {
+        false
+    }
+}

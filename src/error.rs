@@ -1,0 +1,51 @@
+//! The typed errors of packgen and the exit status each maps to.
+
+use std::path::PathBuf;
+
+/// Everything that can stop a run. Each variant's message is the one line a
+/// user sees.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A scene field or option is out of its allowed range.
+    #[error("invalid {field}: {message}")]
+    Invalid {
+        /// The option or scene key, as the user writes it (`--radius`, `box`).
+        field: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+    /// The scene file cannot be read or parsed.
+    #[error("scene file {path}: {message}")]
+    SceneFile { path: PathBuf, message: String },
+    /// The output path is unusable (missing directory, existing file).
+    #[error("output {path}: {message}")]
+    Output { path: PathBuf, message: String },
+    /// The requested packing fraction was not reached.
+    #[error("target packing fraction {target} not reached: {message}")]
+    TargetNotReached { target: f64, message: String },
+    /// Writing the HDF5 or XDMF file failed.
+    #[error("writing {path}: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The process exit status: 2 for bad input, 3 for an unmet target, 1 otherwise.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            Error::Invalid { .. } | Error::SceneFile { .. } | Error::Output { .. } => 2,
+            Error::TargetNotReached { .. } => 3,
+            Error::Write { .. } => 1,
+        }
+    }
+}
+
+/// packgen's result type.
+pub type Result<T> = std::result::Result<T, Error>;

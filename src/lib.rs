@@ -1,0 +1,32 @@
+//! packgen: random sphere packings for DEM simulations, on one process or
+//! many MPI ranks, with the same result either way.
+//!
+//! The pipeline runs one module per stage, each over the data in
+//! [`particles`] laid out by [`plan`]:
+//!
+//! ```text
+//! scene -> plan -> insert -> delete -> (refill) -> measure -> write
+//! ```
+//!
+//! [`run::run`] drives it; `main.rs` only parses arguments and maps errors to
+//! exit codes.
+
+pub mod cli;
+pub mod comm;
+pub mod delete;
+pub mod error;
+pub mod ghost;
+pub mod grid;
+pub mod insert;
+pub mod measure;
+pub mod particles;
+pub mod plan;
+pub mod psd;
+pub mod rng;
+pub mod run;
+pub mod scene;
+pub mod trace;
+pub mod write;
+
+pub use error::{Error, Result};
+pub use scene::Scene;

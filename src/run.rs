@@ -1,0 +1,329 @@
+//! The pipeline driver: plan, insert, delete, (reduce to target), measure,
+//! write — running only the stages the scene needs — and the summary a user
+//! reads at the end. Progress and summary come from rank 0 alone.
+
+use crate::comm::Comm;
+use crate::delete::{greedy, min_overlaps, state, to_target, Context};
+use crate::error::{Error, Result};
+use crate::grid::CellGrid;
+use crate::insert::{self, InsertParams};
+use crate::measure::{self, Stats};
+use crate::particles::{Particles, Radii};
+use crate::plan::Plan;
+use crate::scene::{Algorithm, Scene};
+use crate::trace::{RunTrace, StageClock};
+use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// Figures of the packing written.
+    pub stats: Stats,
+    /// Candidates inserted.
+    pub candidates: u64,
+    /// The stages that ran, in order, with their traces.
+    pub trace: RunTrace,
+    /// True when a target was given and reached.
+    pub target_reached: Option<bool>,
+}
+
+/// Bytes per candidate the run holds at its peak (store plus deletion state).
+const BYTES_PER_CANDIDATE_MONO: f64 = 24.0 + 8.0 + 4.0 + 1.0 + 4.0 + 8.0;
+const BYTES_PER_RADIUS: f64 = 8.0;
+
+/// Prints progress on rank 0 unless quiet.
+pub struct Progress {
+    enabled: bool,
+}
+
+impl Progress {
+    pub fn new(comm: &dyn Comm, quiet: bool) -> Self {
+        Progress {
+            enabled: comm.rank() == 0 && !quiet,
+        }
+    }
+    pub fn say(&self, text: impl FnOnce() -> String) {
+        if self.enabled {
+            eprintln!("{}", text());
+        }
+    }
+}
+
+fn available_memory() -> Option<f64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+/// Refuses scenes whose candidates would not fit in memory or in the id
+/// layout, before anything is allocated.
+fn check_size(scene: &Scene, grid: &CellGrid, params: &InsertParams, ranks: usize) -> Result<()> {
+    if grid.cells() >= 1u64 << (64 - insert::CELL_SHIFT) {
+        return Err(Error::invalid(
+            "box (--box)",
+            format!(
+                "{} cells is more than packgen numbers; use larger spheres or a smaller box",
+                grid.cells()
+            ),
+        ));
+    }
+    let per_cell = params.mean_per_cell(grid);
+    if per_cell > 1e6 {
+        return Err(Error::invalid(
+            "insertion fraction (--insertion-fraction)",
+            format!("{per_cell:.0} candidates per cell (the size ratio is too wide for this insertion fraction); at most 1e6"),
+        ));
+    }
+    let candidates = per_cell * grid.cells() as f64;
+    let bytes = candidates / ranks as f64
+        * (BYTES_PER_CANDIDATE_MONO
+            + if scene.sizes.is_mono() {
+                0.0
+            } else {
+                BYTES_PER_RADIUS
+            });
+    if let Some(avail) = available_memory() {
+        // Ranks on one machine share its memory; on a cluster each node has its own.
+        if bytes > 0.9 * avail {
+            return Err(Error::invalid(
+                "insertion fraction (--insertion-fraction)",
+                format!(
+                    "about {:.3e} candidates need about {:.1} GiB per rank, but {:.1} GiB is available; use more ranks, a smaller box or a lower insertion fraction",
+                    candidates,
+                    bytes / 2f64.powi(30),
+                    avail / 2f64.powi(30)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Runs `scene` on the ranks of `comm` and writes its output.
+pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
+    let progress = Progress::new(comm, scene.options.quiet);
+    let mut trace = RunTrace::default();
+    let grid = CellGrid::new(
+        scene.origin,
+        scene.box_len,
+        scene.periodic,
+        2.0 * scene.sizes.r_max(),
+    );
+    let params = InsertParams {
+        seed: scene.seed,
+        sizes: &scene.sizes,
+        insertion_fraction: scene.insertion_fraction,
+    };
+    check_size(scene, &grid, &params, comm.size())?;
+    let plan = Plan::new(grid, comm.rank(), comm.size())?;
+    progress.say(|| {
+        let g = &plan.grid;
+        format!(
+            "packgen {}: {} x {} x {} cells of {:.4} on {} rank(s), {} thread(s) each",
+            env!("CARGO_PKG_VERSION"),
+            g.n[0],
+            g.n[1],
+            g.n[2],
+            g.h[plan.grid.slab_axis()],
+            comm.size(),
+            rayon::current_num_threads()
+        )
+    });
+
+    let mut clock = StageClock::start("insert");
+    let mut particles = insert::insert(&plan, &params);
+    let inserted = measure::measure_fraction(&plan, &particles, comm, |_| true);
+    clock.row(inserted.0, inserted.1, 0, 0.0, inserted.0);
+    progress.say(|| {
+        format!(
+            "insert: {} candidates, insertion fraction {:.4}, {:.2} s",
+            inserted.0,
+            inserted.1,
+            clock.elapsed()
+        )
+    });
+    clock.finish(&mut trace);
+
+    let mut states = vec![0u8; particles.len()];
+    run_deletion(
+        scene,
+        &plan,
+        &particles,
+        comm,
+        &mut states,
+        &mut trace,
+        &progress,
+    );
+
+    let mut target_reached = None;
+    if let Some(target) = scene.target_fraction {
+        let now =
+            measure::measure_fraction(&plan, &particles, comm, |i| states[i] & state::DELETED == 0);
+        if now.1 + 1e-12 < target {
+            target_reached = Some(false);
+            let message = format!(
+                "deletion reached {:.4}; algorithm {} cannot reach {target} (try a lower target, another insertion fraction, or --best-effort to keep the {:.4} packing)",
+                now.1,
+                scene.algorithm.name(),
+                now.1
+            );
+            if !scene.best_effort {
+                return Err(Error::TargetNotReached { target, message });
+            }
+            progress.say(|| format!("warning: target {target} not reached; {message}"));
+        } else {
+            target_reached = Some(true);
+            let mut clock = StageClock::start("to_target");
+            let deleted = to_target::run(
+                &plan,
+                &particles,
+                comm,
+                &mut states,
+                scene.seed,
+                measure::fixed_of(target),
+            );
+            let after = measure::measure_fraction(&plan, &particles, comm, |i| {
+                states[i] & state::DELETED == 0
+            });
+            clock.row(after.0, after.1, 0, 0.0, deleted);
+            progress.say(|| {
+                format!(
+                    "to_target: deleted {deleted} at random, packing fraction {:.4}",
+                    after.1
+                )
+            });
+            clock.finish(&mut trace);
+        }
+    }
+
+    let keep: Vec<bool> = states.iter().map(|s| s & state::DELETED == 0).collect();
+    drop(states);
+    particles.retain(&keep);
+    drop(keep);
+
+    let mut clock = StageClock::start("measure");
+    let stats = measure::measure(&plan, &particles, comm, |_| true);
+    clock.row(
+        stats.particles,
+        stats.packing_fraction,
+        stats.overlapping_pairs,
+        stats.max_overlap,
+        0,
+    );
+    clock.finish(&mut trace);
+
+    let clock = StageClock::start("write");
+    write_output(scene, &plan, &particles, comm, &stats, &trace)?;
+    clock.finish(&mut trace);
+
+    let summary = Summary {
+        stats,
+        candidates: inserted.0,
+        trace,
+        target_reached,
+    };
+    progress.say(|| summary_text(scene, &summary));
+    Ok(summary)
+}
+
+fn run_deletion(
+    scene: &Scene,
+    plan: &Plan,
+    particles: &Particles,
+    comm: &dyn Comm,
+    states: &mut [u8],
+    trace: &mut RunTrace,
+    progress: &Progress,
+) {
+    let ctx = Context::new(plan, particles, comm, scene.overlap_threshold, scene.seed);
+    let mut clock = StageClock::start("delete");
+    let alive = |s: &[u8], i: usize| s[i] & state::DELETED == 0;
+    match scene.algorithm {
+        Algorithm::Greedy => {
+            let rounds = greedy::run(&ctx, states);
+            let st = measure::measure_fraction(plan, particles, comm, |i| alive(states, i));
+            clock.row(st.0, st.1, 0, 0.0, rounds);
+            progress.say(|| format!("delete (algorithm 1): {} particles, packing fraction {:.4}, {rounds} exchange round(s)", st.0, st.1));
+        }
+        Algorithm::MinOverlaps => {
+            min_overlaps::run(&ctx, states, scene.min_overlaps, |round, s| {
+                let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
+                clock.row(st.0, st.1, 0, 0.0, round.deleted);
+                progress.say(|| {
+                    format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
+                });
+            });
+        }
+    }
+    clock.finish(trace);
+}
+
+fn write_output(
+    scene: &Scene,
+    plan: &Plan,
+    particles: &Particles,
+    comm: &dyn Comm,
+    stats: &Stats,
+    trace: &RunTrace,
+) -> Result<()> {
+    let owned = particles.owned(plan);
+    let radius = match &particles.radius {
+        Radii::Uniform(r) => RadiusColumn::Uniform(*r),
+        Radii::PerParticle(v) => RadiusColumn::PerParticle(&v[owned.clone()]),
+    };
+    let local = LocalParticles {
+        position: &particles.position[owned.clone()],
+        radius,
+        id: &particles.id[owned],
+    };
+    let hi = [0, 1, 2].map(|a| scene.origin[a] + scene.box_len[a]);
+    let stages: Vec<&str> = trace.stages.iter().map(|s| s.name.as_str()).collect();
+    let attrs = FileAttributes {
+        box_lo: scene.origin,
+        box_hi: hi,
+        periodic: scene.periodic.map(|p| p as u8),
+        seed: scene.seed,
+        algorithm: scene.algorithm.name().to_string(),
+        packing_fraction: stats.packing_fraction,
+        target_fraction: scene.target_fraction,
+        n_particles: stats.particles,
+        n_ranks: comm.size() as u64,
+        packgen_version: env!("CARGO_PKG_VERSION").to_string(),
+        scene: scene.to_toml(),
+        max_overlap: stats.max_overlap,
+        overlapping_pairs: stats.overlapping_pairs,
+        stages_run: stages.join(","),
+    };
+    write::write_packing(&scene.output, comm, &local, &attrs, trace)
+}
+
+/// The end-of-run summary.
+pub fn summary_text(scene: &Scene, s: &Summary) -> String {
+    let mut out = String::new();
+    out += "summary\n";
+    out += &format!("  particles          {}\n", s.stats.particles);
+    out += &format!("  packing fraction   {:.6}\n", s.stats.packing_fraction);
+    if let Some(t) = scene.target_fraction {
+        out += &format!(
+            "  target fraction    {t} ({})\n",
+            if s.target_reached == Some(true) {
+                "reached"
+            } else {
+                "NOT reached"
+            }
+        );
+    }
+    out += &format!("  overlapping pairs  {}\n", s.stats.overlapping_pairs);
+    out += &format!(
+        "  max overlap        {:.3e} of the smaller radius\n",
+        s.stats.max_overlap
+    );
+    out += &format!("  candidates         {}\n", s.candidates);
+    out += "  stage times (s)   ";
+    for st in &s.trace.stages {
+        out += &format!(" {} {:.3}", st.name, st.seconds);
+    }
+    out += &format!("\n  output             {}\n", scene.output.display());
+    out
+}

@@ -1,0 +1,568 @@
+//! The scene: what the user asks for, from a TOML file and the command line,
+//! validated into one resolved [`Scene`] before any work starts. Every error
+//! names the field and the allowed range.
+
+use crate::error::{Error, Result};
+use crate::psd::SizeDistribution;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The scene `packgen` runs with no arguments: the seed report's.
+pub const DEFAULT_SCENE: &str = r#"# The seed report's scene: a 20 x 20 x 20 box of radius-1 spheres, algorithm 2.
+box = [20.0, 20.0, 20.0]
+radius = 1.0
+algorithm = 2
+seed = 1
+output = "packing.h5"
+"#;
+
+/// Largest packing fraction equal spheres can reach (face-centred cubic).
+pub const KEPLER: f64 = 0.740_480_489_693_061;
+
+/// The deletion algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Algorithm {
+    /// Seed algorithm 1: keep in priority order, delete what overlaps.
+    Greedy,
+    /// Seed algorithm 2: delete the most overlapped first.
+    MinOverlaps,
+}
+
+impl Algorithm {
+    /// Parses `1` or `2`.
+    pub fn parse(text: &str) -> Result<Self> {
+        match text.trim() {
+            "1" => Ok(Algorithm::Greedy),
+            "2" => Ok(Algorithm::MinOverlaps),
+            other => Err(Error::invalid(
+                "algorithm (--algorithm)",
+                format!("unknown algorithm '{other}'; allowed: 1, 2"),
+            )),
+        }
+    }
+
+    /// The name written to the output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Greedy => "1",
+            Algorithm::MinOverlaps => "2",
+        }
+    }
+
+    /// Default insertion fraction: near the best final packing fraction of
+    /// the algorithm on the seed's scene (measured, see README).
+    pub fn default_insertion_fraction(self) -> f64 {
+        match self {
+            Algorithm::Greedy => 1.0,
+            Algorithm::MinOverlaps => 1.0,
+        }
+    }
+}
+
+/// A number or a string, as a TOML value may give an algorithm.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+pub enum TextOrNumber {
+    Number(i64),
+    Text(String),
+}
+
+impl TextOrNumber {
+    fn text(&self) -> String {
+        match self {
+            TextOrNumber::Number(n) => n.to_string(),
+            TextOrNumber::Text(s) => s.clone(),
+        }
+    }
+}
+
+/// A float that TOML may also write as an integer.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(untagged)]
+pub enum Number {
+    Float(f64),
+    Int(i64),
+}
+
+impl Number {
+    fn value(self) -> f64 {
+        match self {
+            Number::Float(v) => v,
+            Number::Int(v) => v as f64,
+        }
+    }
+}
+
+/// The scene as given: every field optional, so a file and the command line
+/// can each say part of it. Unknown keys are errors.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneInput {
+    #[serde(rename = "box")]
+    pub box_len: Option<Vec<Number>>,
+    pub origin: Option<Vec<Number>>,
+    pub radius: Option<Number>,
+    pub psd: Option<String>,
+    pub psd_clip: Option<Vec<Number>>,
+    pub periodic: Option<String>,
+    pub algorithm: Option<TextOrNumber>,
+    pub insertion_fraction: Option<Number>,
+    pub min_overlaps: Option<i64>,
+    pub overlap_threshold: Option<Number>,
+    pub target_fraction: Option<Number>,
+    pub best_effort: Option<bool>,
+    pub seed: Option<u64>,
+    pub output: Option<PathBuf>,
+}
+
+macro_rules! overlay {
+    ($base:ident, $top:ident, $($f:ident),*) => {
+        SceneInput { $($f: $top.$f.or($base.$f)),* }
+    };
+}
+
+impl SceneInput {
+    /// Reads a scene file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::SceneFile {
+            path: path.to_path_buf(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&text).map_err(|message| Error::SceneFile {
+            path: path.to_path_buf(),
+            message,
+        })
+    }
+
+    /// Parses scene TOML text.
+    pub fn from_toml(text: &str) -> std::result::Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.message().to_string())
+    }
+
+    /// `self` with every field `top` sets replaced.
+    pub fn overlaid(self, top: SceneInput) -> SceneInput {
+        let mut base = self;
+        // A radius and a size distribution replace each other across layers.
+        if top.psd.is_some() {
+            base.radius = None;
+        }
+        if top.radius.is_some() {
+            base.psd = None;
+            base.psd_clip = None;
+        }
+        overlay!(
+            base,
+            top,
+            box_len,
+            origin,
+            radius,
+            psd,
+            psd_clip,
+            periodic,
+            algorithm,
+            insertion_fraction,
+            min_overlaps,
+            overlap_threshold,
+            target_fraction,
+            best_effort,
+            seed,
+            output
+        )
+    }
+}
+
+/// Run settings that are not part of the packing itself.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Overwrite an existing output.
+    pub force: bool,
+    /// No progress or summary.
+    pub quiet: bool,
+}
+
+/// A validated scene.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub origin: [f64; 3],
+    pub box_len: [f64; 3],
+    pub periodic: [bool; 3],
+    pub sizes: SizeDistribution,
+    pub algorithm: Algorithm,
+    pub insertion_fraction: f64,
+    pub min_overlaps: Option<u32>,
+    pub overlap_threshold: f64,
+    pub target_fraction: Option<f64>,
+    pub best_effort: bool,
+    pub seed: u64,
+    pub output: PathBuf,
+    pub options: RunOptions,
+}
+
+fn triple(field: &str, v: &[Number], form: &str) -> Result<[f64; 3]> {
+    if v.len() != 3 {
+        return Err(Error::invalid(
+            field,
+            format!("needs exactly 3 numbers ({form}), got {}", v.len()),
+        ));
+    }
+    Ok([v[0].value(), v[1].value(), v[2].value()])
+}
+
+/// Parses `A,B,C` (or `A,B` for pairs) into numbers for the field `field`.
+pub fn parse_list(field: &str, text: &str) -> Result<Vec<Number>> {
+    text.split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map(Number::Float)
+                .map_err(|_| Error::invalid(field, format!("'{}' is not a number", p.trim())))
+        })
+        .collect()
+}
+
+/// Parses a subset of `xyz`, or `none`.
+pub fn parse_periodic(text: &str) -> Result<[bool; 3]> {
+    let field = "periodic (--periodic)";
+    let t = text.trim().to_ascii_lowercase();
+    if t == "none" || t.is_empty() {
+        return Ok([false; 3]);
+    }
+    let mut out = [false; 3];
+    for ch in t.chars() {
+        let a = match ch {
+            'x' => 0,
+            'y' => 1,
+            'z' => 2,
+            _ => {
+                return Err(Error::invalid(
+                    field,
+                    format!("'{text}' is not a subset of xyz or 'none'"),
+                ))
+            }
+        };
+        if out[a] {
+            return Err(Error::invalid(
+                field,
+                format!("axis '{ch}' given twice in '{text}'"),
+            ));
+        }
+        out[a] = true;
+    }
+    Ok(out)
+}
+
+fn finite_in(field: &str, v: f64, lo: f64, hi: f64, lo_open: bool, allowed: &str) -> Result<f64> {
+    let ok = v.is_finite() && if lo_open { v > lo } else { v >= lo } && v <= hi;
+    if ok {
+        Ok(v)
+    } else {
+        Err(Error::invalid(field, format!("must be {allowed}, got {v}")))
+    }
+}
+
+impl Scene {
+    /// Validates `input` into a scene.
+    pub fn resolve(input: SceneInput, options: RunOptions) -> Result<Scene> {
+        let box_field = "box (--box)";
+        let box_len = triple(
+            box_field,
+            input
+                .box_len
+                .as_deref()
+                .unwrap_or(&[Number::Float(20.0); 3]),
+            "LX,LY,LZ",
+        )?;
+        for (a, &l) in box_len.iter().enumerate() {
+            finite_in(
+                box_field,
+                l,
+                0.0,
+                f64::MAX,
+                true,
+                &format!(
+                    "a positive finite length on axis {}",
+                    "xyz".as_bytes()[a] as char
+                ),
+            )?;
+        }
+        let origin = triple(
+            "origin (--origin)",
+            input.origin.as_deref().unwrap_or(&[Number::Float(0.0); 3]),
+            "X,Y,Z",
+        )?;
+        for &o in &origin {
+            finite_in(
+                "origin (--origin)",
+                o,
+                f64::MIN,
+                f64::MAX,
+                false,
+                "a finite number",
+            )?;
+        }
+        let periodic = parse_periodic(input.periodic.as_deref().unwrap_or("none"))?;
+        let clip = match &input.psd_clip {
+            None => None,
+            Some(v) if v.len() == 2 => Some([v[0].value(), v[1].value()]),
+            Some(v) => {
+                return Err(Error::invalid(
+                    "size clip (--psd-clip)",
+                    format!("needs 2 numbers RMIN,RMAX, got {}", v.len()),
+                ))
+            }
+        };
+        let sizes = match (&input.radius, &input.psd) {
+            (Some(_), Some(_)) => {
+                return Err(Error::invalid(
+                    "radius (--radius)",
+                    "give either a radius or a size distribution (--psd), not both",
+                ))
+            }
+            (Some(r), None) => {
+                if clip.is_some() {
+                    return Err(Error::invalid(
+                        "size clip (--psd-clip)",
+                        "applies only to a size distribution (--psd)",
+                    ));
+                }
+                SizeDistribution::Mono(finite_in(
+                    "radius (--radius)",
+                    r.value(),
+                    0.0,
+                    f64::MAX,
+                    true,
+                    "a positive finite number",
+                )?)
+            }
+            (None, Some(spec)) => SizeDistribution::parse(spec, clip)?,
+            (None, None) => SizeDistribution::Mono(1.0),
+        };
+        let r_max = sizes.r_max();
+        for a in 0..3 {
+            let axis = "xyz".as_bytes()[a] as char;
+            if !periodic[a] && box_len[a] < 2.0 * r_max {
+                return Err(Error::invalid(
+                    box_field,
+                    format!("a sphere of radius {r_max} cannot fit: the box side {axis} = {} must be at least one diameter ({})", box_len[a], 2.0 * r_max),
+                ));
+            }
+            if periodic[a] && box_len[a] < 4.0 * r_max {
+                return Err(Error::invalid(
+                    box_field,
+                    format!(
+                        "periodic side {axis} = {} must be at least two largest diameters ({})",
+                        box_len[a],
+                        4.0 * r_max
+                    ),
+                ));
+            }
+        }
+        let algorithm = Algorithm::parse(
+            &input
+                .algorithm
+                .as_ref()
+                .map(TextOrNumber::text)
+                .unwrap_or_else(|| "2".into()),
+        )?;
+        let insertion_fraction = match input.insertion_fraction {
+            Some(f) => finite_in(
+                "insertion fraction (--insertion-fraction)",
+                f.value(),
+                0.0,
+                100.0,
+                true,
+                "in (0, 100]",
+            )?,
+            None => algorithm.default_insertion_fraction(),
+        };
+        let min_overlaps = match input.min_overlaps {
+            None => None,
+            Some(m) if (1..=100_000).contains(&m) => Some(m as u32),
+            Some(m) => {
+                return Err(Error::invalid(
+                    "minimum overlaps (--min-overlaps)",
+                    format!("must be an integer in [1, 100000], got {m}"),
+                ))
+            }
+        };
+        let overlap_threshold = finite_in(
+            "overlap threshold (--overlap-threshold)",
+            input.overlap_threshold.map(Number::value).unwrap_or(0.0),
+            0.0,
+            1.0,
+            false,
+            "in [0, 1] (a fraction of the smaller radius)",
+        )?;
+        let max_fraction = if sizes.is_mono() { KEPLER } else { 1.0 };
+        let target_fraction = input
+            .target_fraction
+            .map(|t| {
+                finite_in(
+                    "target fraction (--target-fraction)",
+                    t.value(),
+                    0.0,
+                    max_fraction,
+                    true,
+                    &format!("in (0, {max_fraction:.4}] (the densest packing of these spheres)"),
+                )
+            })
+            .transpose()?;
+        let output = input.output.unwrap_or_else(|| PathBuf::from("packing.h5"));
+        check_output(&output, options.force)?;
+        Ok(Scene {
+            origin,
+            box_len,
+            periodic,
+            sizes,
+            algorithm,
+            insertion_fraction,
+            min_overlaps,
+            overlap_threshold,
+            target_fraction,
+            best_effort: input.best_effort.unwrap_or(false),
+            seed: input.seed.unwrap_or(1),
+            output,
+            options,
+        })
+    }
+
+    /// The resolved scene as TOML, every field explicit (stored in the output).
+    pub fn to_toml(&self) -> String {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let mut s = String::new();
+        s += &format!(
+            "box = [{}]\norigin = [{}]\n",
+            list(&self.box_len),
+            list(&self.origin)
+        );
+        match &self.sizes {
+            SizeDistribution::Mono(r) => s += &format!("radius = {r:?}\n"),
+            d @ SizeDistribution::Poly(p) => {
+                s += &format!(
+                    "psd = \"{}\"\npsd_clip = [{:?}, {:?}]\n",
+                    d.spec(),
+                    p.lo,
+                    p.hi
+                )
+            }
+        }
+        let axes: String = "xyz"
+            .chars()
+            .zip(self.periodic)
+            .filter(|p| p.1)
+            .map(|p| p.0)
+            .collect();
+        s += &format!(
+            "periodic = \"{}\"\n",
+            if axes.is_empty() { "none" } else { &axes }
+        );
+        s += &format!(
+            "algorithm = \"{}\"\ninsertion_fraction = {:?}\n",
+            self.algorithm.name(),
+            self.insertion_fraction
+        );
+        if let Some(m) = self.min_overlaps {
+            s += &format!("min_overlaps = {m}\n");
+        }
+        s += &format!("overlap_threshold = {:?}\n", self.overlap_threshold);
+        if let Some(t) = self.target_fraction {
+            s += &format!("target_fraction = {t:?}\n");
+        }
+        s += &format!(
+            "best_effort = {}\nseed = {}\noutput = {:?}\n",
+            self.best_effort,
+            self.seed,
+            self.output.display().to_string()
+        );
+        s
+    }
+}
+
+/// The output must go to an existing directory and, without `force`, must
+/// not exist yet.
+fn check_output(path: &Path, force: bool) -> Result<()> {
+    let out = |message: String| Error::Output {
+        path: path.to_path_buf(),
+        message,
+    };
+    if path.file_name().is_none() {
+        return Err(out("is not a file name".into()));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(out(format!(
+            "the directory {} does not exist",
+            dir.display()
+        )));
+    }
+    if path.is_dir() {
+        return Err(out("is a directory".into()));
+    }
+    if path.exists() && !force {
+        return Err(out("exists already; pass --force to overwrite it".into()));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resolve(toml: &str) -> Result<Scene> {
+        let dir = std::env::temp_dir();
+        let input = SceneInput::from_toml(toml).map_err(|m| Error::invalid("toml", m))?;
+        let input = input.overlaid(SceneInput {
+            output: Some(dir.join("packgen-scene-test-none.h5")),
+            ..Default::default()
+        });
+        Scene::resolve(input, RunOptions::default())
+    }
+
+    #[test]
+    fn default_scene_resolves_and_round_trips() {
+        let s = resolve(DEFAULT_SCENE).unwrap();
+        assert_eq!(s.box_len, [20.0; 3]);
+        assert_eq!(s.algorithm, Algorithm::MinOverlaps);
+        let again = resolve(&s.to_toml()).unwrap();
+        assert_eq!(again.to_toml(), s.to_toml());
+    }
+
+    #[test]
+    fn integers_where_floats_go_and_unknown_keys() {
+        assert_eq!(
+            resolve("box = [10, 10, 12]\nradius = 1").unwrap().box_len,
+            [10.0, 10.0, 12.0]
+        );
+        assert!(SceneInput::from_toml("radiuss = 1")
+            .unwrap_err()
+            .contains("radiuss"));
+    }
+
+    #[test]
+    fn bad_fields_name_themselves() {
+        for (toml, field) in [
+            ("radius = -1", "radius"),
+            ("radius = 0", "radius"),
+            ("box = [1, 2]", "box"),
+            ("box = [0, 2, 2]", "box"),
+            ("radius = 5\nbox = [8, 20, 20]", "box"),
+            ("algorithm = 7", "algorithm"),
+            ("target_fraction = 0.8", "target fraction"),
+            ("target_fraction = -0.1", "target fraction"),
+            ("insertion_fraction = -1", "insertion fraction"),
+            ("periodic = \"xq\"", "periodic"),
+            ("psd = \"normal:-5,0.1\"", "size distribution"),
+        ] {
+            let e = resolve(toml).unwrap_err().to_string();
+            assert!(e.contains(field), "{toml}: {e}");
+        }
+    }
+}

@@ -1,0 +1,919 @@
+//! Output: one HDF5 file per run, written by all ranks together, plus an
+//! XDMF sidecar for ParaView.
+//!
+//! # File layout
+//!
+//! ```text
+//! /particles/position   (N, 3) f64   canonical order: rank r's block after ranks < r
+//! /particles/radius     (N)    f64   (a uniform radius is still stored per particle)
+//! /particles/id         (N)    u64
+//! /xdmf/connectivity    (N)    i32 (i64 when N > 2^31)   0..N, the sidecar's Polyvertex cells
+//! /diagnostics/<stage>  (rows, 6) f64, attribute `columns` = DIAGNOSTIC_COLUMNS;
+//!                       group attribute `stages` = the stage datasets, comma-separated, in run order
+//! root attributes       box_lo, box_hi (3 f64), periodic (3 u8), seed, n_particles,
+//!                       n_ranks, overlapping_pairs (u64), packing_fraction, max_overlap,
+//!                       target_fraction (f64, only when set), algorithm, packgen_version,
+//!                       scene, stages_run (UTF-8 strings), time_<stage> (f64 seconds)
+//! ```
+//!
+//! Strings are variable-length UTF-8 scalars, which h5py returns as `str`.
+//!
+//! # Parallel writing
+//!
+//! Every rank calls [`write_packing`] with its own block. Creating the file,
+//! its groups, datasets and attributes is collective (identical calls with
+//! identical values on every rank). Each rank writes its rows at the offset
+//! given by an exclusive scan of the counts. When the ranks share the file
+//! ([`Comm::parallel_io`]), it is opened with the MPI-IO driver and every row
+//! transfer is a collective `H5Dwrite` (see the `transfer` module); the
+//! column is sent in blocks of at most [`BLOCK_ROWS`] rows, every rank making
+//! the same number of calls (a rank out of rows joins with an empty
+//! selection). One process uses plain serial HDF5.
+//!
+//! # Atomic output
+//!
+//! The file is written as `.<name>.partial` next to `path`, closed on every
+//! rank, and renamed to `path` by rank 0 once all ranks succeeded, after the
+//! sidecar (also written under a temporary name) is complete. On failure the
+//! temporaries are removed and `path` is left as it was.
+//!
+//! A rank whose HDF5 calls fail while the others succeed cannot be rescued:
+//! the others wait in the next collective call. In practice HDF5 failures
+//! (missing directory, full disk, bad attribute) hit all ranks alike.
+
+mod read;
+mod transfer;
+mod xdmf;
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use hdf5::dataset::FillTime;
+use hdf5::types::VarLenUnicode;
+use hdf5::{Dataset, File, Group, H5Type, Location};
+
+pub use read::{read_packing, PackingFile};
+pub use xdmf::sidecar_path;
+
+use crate::comm::Comm;
+use crate::error::{Error, Result};
+use crate::trace::RunTrace;
+use transfer::Transfer;
+use xdmf::Connectivity;
+
+/// The column names of a `/diagnostics/<stage>` dataset (its `columns` attribute).
+pub const DIAGNOSTIC_COLUMNS: &str =
+    "elapsed,particles,packing_fraction,overlapping_pairs,max_overlap,changed";
+
+/// Rows per `H5Dwrite` call: bounds the memory for generated columns
+/// (uniform radius, connectivity) and keeps each MPI-IO transfer far below
+/// MPI's 2 GiB count limit.
+pub const BLOCK_ROWS: usize = 1 << 20;
+
+/// The radius column of a rank's particles.
+#[derive(Debug, Clone, Copy)]
+pub enum RadiusColumn<'a> {
+    /// Every particle has this radius.
+    Uniform(f64),
+    /// One radius per particle.
+    PerParticle(&'a [f64]),
+}
+
+/// One rank's particles, in canonical order.
+#[derive(Debug, Clone, Copy)]
+pub struct LocalParticles<'a> {
+    pub position: &'a [[f64; 3]],
+    pub radius: RadiusColumn<'a>,
+    pub id: &'a [u64],
+}
+
+/// The root attributes of a packing file. Must be identical on every rank.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileAttributes {
+    pub box_lo: [f64; 3],
+    pub box_hi: [f64; 3],
+    pub periodic: [u8; 3],
+    pub seed: u64,
+    pub algorithm: String,
+    pub packing_fraction: f64,
+    pub target_fraction: Option<f64>,
+    /// Must equal the sum of the ranks' particle counts.
+    pub n_particles: u64,
+    pub n_ranks: u64,
+    pub packgen_version: String,
+    /// The resolved scene as TOML text.
+    pub scene: String,
+    pub max_overlap: f64,
+    pub overlapping_pairs: u64,
+    /// The stages that ran, e.g. `insert,delete`.
+    pub stages_run: String,
+}
+
+/// The temporary name `path` is written under before it is renamed into
+/// place: `.<file name>.partial` in the same directory.
+pub fn temporary_path(path: &Path) -> Result<PathBuf> {
+    let name = path.file_name().ok_or_else(|| Error::Write {
+        path: path.to_path_buf(),
+        message: "the output path has no file name".into(),
+    })?;
+    let mut tmp = std::ffi::OsString::from(".");
+    tmp.push(name);
+    tmp.push(".partial");
+    Ok(path.with_file_name(tmp))
+}
+
+/// Writes the packing to `path` (HDF5) and its sidecar
+/// [`sidecar_path`]`(path)` (XDMF). Collective: every rank calls it with its
+/// own particles and identical `attrs` and `trace`; every rank gets the same
+/// `Ok` or `Err`. Overwrites existing files (the caller has checked that this
+/// is allowed).
+pub fn write_packing(
+    path: &Path,
+    comm: &dyn Comm,
+    particles: &LocalParticles,
+    attrs: &FileAttributes,
+    trace: &RunTrace,
+) -> Result<()> {
+    let fail = |message: String| Error::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+
+    // Checks that need no communication, then agreement on them, so that
+    // every rank returns before any collective HDF5 call or none does.
+    let local = check_particles(particles);
+    if comm.any(local.is_err()) {
+        return Err(fail(
+            local
+                .err()
+                .unwrap_or_else(|| "invalid particles on another rank".into()),
+        ));
+    }
+    if comm.size() > 1 && !comm.parallel_io() {
+        return Err(fail("several ranks without parallel file access".into()));
+    }
+    let sidecar = sidecar_path(path);
+    if sidecar == path {
+        return Err(fail(
+            "the output path must not end in .xmf (that is the sidecar's name)".into(),
+        ));
+    }
+    let h5_tmp = temporary_path(path)?;
+    let xmf_tmp = temporary_path(&sidecar)?;
+
+    let n = particles.position.len() as u64;
+    let layout = Layout {
+        total: comm.sum_u64(n),
+        offset: comm.exclusive_scan_u64(n),
+        local: particles.position.len(),
+        blocks: comm.max_u64(n.div_ceil(BLOCK_ROWS as u64)) as usize,
+        root: comm.rank() == 0,
+        collective: comm.parallel_io(),
+    };
+    if attrs.n_particles != layout.total {
+        return Err(fail(format!(
+            "n_particles is {} but the ranks hold {} particles",
+            attrs.n_particles, layout.total
+        )));
+    }
+    let seconds = agree_on_metadata(comm, attrs, trace).map_err(fail)?;
+    let stages = Stages {
+        names: stage_names(trace),
+        seconds,
+    };
+
+    let written = write_hdf5(&h5_tmp, comm, &layout, particles, attrs, trace, &stages);
+    // Every rank has closed the file (or failed to); this is the barrier.
+    if comm.any(written.is_err()) {
+        if layout.root {
+            let _ = fs::remove_file(&h5_tmp);
+        }
+        comm.sum_u64(0);
+        return Err(fail(match written {
+            Err(e) => format!("HDF5: {e}"),
+            Ok(()) => "the write failed on another rank".into(),
+        }));
+    }
+
+    let published = if layout.root {
+        publish(path, &h5_tmp, &sidecar, &xmf_tmp, layout.total)
+    } else {
+        Ok(())
+    };
+    // Also the barrier after the renames: no rank returns before the files exist.
+    if comm.any(published.is_err()) {
+        return Err(published
+            .err()
+            .unwrap_or_else(|| fail("rank 0 could not rename the output".into())));
+    }
+    Ok(())
+}
+
+/// Where this rank's rows go, and how many transfer calls every rank makes.
+struct Layout {
+    /// N, over all ranks.
+    total: u64,
+    /// This rank's first row.
+    offset: u64,
+    /// This rank's row count.
+    local: usize,
+    /// `H5Dwrite` calls per particle column, the same on every rank.
+    blocks: usize,
+    root: bool,
+    collective: bool,
+}
+
+impl Layout {
+    /// This rank's rows in block `b`: a range of local row indices (empty
+    /// once this rank has written all its rows).
+    fn block(&self, b: usize) -> std::ops::Range<usize> {
+        let start = (b * BLOCK_ROWS).min(self.local);
+        start..(start + BLOCK_ROWS).min(self.local)
+    }
+}
+
+fn check_particles(p: &LocalParticles) -> std::result::Result<(), String> {
+    let n = p.position.len();
+    if p.id.len() != n {
+        return Err(format!("{n} positions but {} ids", p.id.len()));
+    }
+    if let RadiusColumn::PerParticle(r) = p.radius {
+        if r.len() != n {
+            return Err(format!("{n} positions but {} radii", r.len()));
+        }
+    }
+    Ok(())
+}
+
+/// What the file records per stage, the same on every rank.
+struct Stages {
+    /// Dataset and attribute names, see [`stage_names`].
+    names: Vec<String>,
+    /// Wall time of each stage by rank 0's clock.
+    seconds: Vec<f64>,
+}
+
+/// Checks that every rank passed the same attributes and trace (HDF5
+/// metadata must be created identically everywhere, or the file is
+/// corrupt), and returns rank 0's stage times, which the ranks measured each
+/// on their own clock. The rows' `elapsed` times are not compared: rank 0
+/// alone writes the rows. Collective.
+fn agree_on_metadata(
+    comm: &dyn Comm,
+    attrs: &FileAttributes,
+    trace: &RunTrace,
+) -> std::result::Result<Vec<f64>, String> {
+    use std::hash::{DefaultHasher, Hash, Hasher};
+
+    let differs = |value: u64| comm.any(comm.max_u64(value) != value);
+    let stages = trace.stages.len() as u64;
+    if differs(stages) {
+        return Err("the ranks passed traces with different numbers of stages".into());
+    }
+    // `DefaultHasher::new` is deterministic within one build, and every rank
+    // runs the same binary.
+    let mut h = DefaultHasher::new();
+    let a = attrs;
+    (
+        a.box_lo.map(f64::to_bits),
+        a.box_hi.map(f64::to_bits),
+        a.periodic,
+    )
+        .hash(&mut h);
+    (a.seed, &a.algorithm, a.packing_fraction.to_bits()).hash(&mut h);
+    a.target_fraction.map(f64::to_bits).hash(&mut h);
+    (a.n_particles, a.n_ranks, &a.packgen_version, &a.scene).hash(&mut h);
+    (a.max_overlap.to_bits(), a.overlapping_pairs, &a.stages_run).hash(&mut h);
+    for stage in &trace.stages {
+        (&stage.name, stage.rows.len()).hash(&mut h);
+        for r in &stage.rows {
+            (
+                r.particles,
+                r.packing_fraction.to_bits(),
+                r.overlapping_pairs,
+            )
+                .hash(&mut h);
+            (r.max_overlap.to_bits(), r.changed).hash(&mut h);
+        }
+    }
+    if differs(h.finish()) {
+        return Err("the ranks passed different file attributes or traces".into());
+    }
+    // Rank 0's value, bit for bit: the others add zero.
+    let root = comm.rank() == 0;
+    Ok(trace
+        .stages
+        .iter()
+        .map(|s| f64::from_bits(comm.sum_u64(if root { s.seconds.to_bits() } else { 0 })))
+        .collect())
+}
+
+/// Dataset and attribute names for the trace's stages: `/` and `,` become
+/// `_`, an empty name becomes `stage`, and a repeated name gets `_2`, `_3`...
+fn stage_names(trace: &RunTrace) -> Vec<String> {
+    let mut names: Vec<String> = Vec::with_capacity(trace.stages.len());
+    for stage in &trace.stages {
+        let mut base: String = stage
+            .name
+            .chars()
+            .map(|c| if c == '/' || c == ',' { '_' } else { c })
+            .collect();
+        if base.is_empty() || base == "." || base == ".." {
+            base = "stage".into();
+        }
+        let mut name = base.clone();
+        let mut k = 2;
+        while names.contains(&name) {
+            name = format!("{base}_{k}");
+            k += 1;
+        }
+        names.push(name);
+    }
+    names
+}
+
+/// Creates and fills the HDF5 file at `tmp`, then closes it. Collective.
+fn write_hdf5(
+    tmp: &Path,
+    comm: &dyn Comm,
+    layout: &Layout,
+    particles: &LocalParticles,
+    attrs: &FileAttributes,
+    trace: &RunTrace,
+    stages: &Stages,
+) -> hdf5::Result<()> {
+    let file = if layout.collective {
+        File::with_options()
+            .with_fapl(|p| {
+                comm.configure_file_access(p);
+                p
+            })
+            .create(tmp)?
+    } else {
+        File::create(tmp)?
+    };
+    fill(&file, layout, particles, attrs, trace, stages)?;
+    // Every handle inside the file is closed by now; report a failing close
+    // (the last flush) instead of ignoring it in a drop.
+    file.close()
+}
+
+fn fill(
+    file: &File,
+    layout: &Layout,
+    particles: &LocalParticles,
+    attrs: &FileAttributes,
+    trace: &RunTrace,
+    stages: &Stages,
+) -> hdf5::Result<()> {
+    let xfer = Transfer::new(layout.collective)?;
+    let n = layout.total as usize;
+
+    let group = file.create_group("particles")?;
+    let position = column::<f64>(&group, "position", &[n, 3])?;
+    let flat = particles.position.as_flattened();
+    for b in 0..layout.blocks {
+        let rows = layout.block(b);
+        let first = layout.offset + rows.start as u64;
+        xfer.write_rows(&position, first, &flat[3 * rows.start..3 * rows.end], 3)?;
+    }
+    drop(position);
+
+    let radius = column::<f64>(&group, "radius", &[n])?;
+    match particles.radius {
+        RadiusColumn::PerParticle(r) => {
+            for b in 0..layout.blocks {
+                let rows = layout.block(b);
+                let first = layout.offset + rows.start as u64;
+                xfer.write_rows(&radius, first, &r[rows.clone()], 1)?;
+            }
+        }
+        RadiusColumn::Uniform(r) => {
+            let buf = vec![r; layout.local.min(BLOCK_ROWS)];
+            for b in 0..layout.blocks {
+                let rows = layout.block(b);
+                let first = layout.offset + rows.start as u64;
+                xfer.write_rows(&radius, first, &buf[..rows.len()], 1)?;
+            }
+        }
+    }
+    drop(radius);
+
+    let id = column::<u64>(&group, "id", &[n])?;
+    for b in 0..layout.blocks {
+        let rows = layout.block(b);
+        let first = layout.offset + rows.start as u64;
+        xfer.write_rows(&id, first, &particles.id[rows.clone()], 1)?;
+    }
+    drop(id);
+    drop(group);
+
+    let group = file.create_group("xdmf")?;
+    match Connectivity::for_count(layout.total) {
+        Connectivity::Int32 => write_connectivity::<i32>(&group, &xfer, layout)?,
+        Connectivity::Int64 => write_connectivity::<i64>(&group, &xfer, layout)?,
+    }
+    drop(group);
+
+    write_diagnostics(file, &xfer, layout, trace, stages)?;
+    write_attributes(file, attrs, stages)
+}
+
+/// A fixed-size dataset for a column the ranks fill completely (no fill
+/// values are written first).
+fn column<T: H5Type>(group: &Group, name: &str, shape: &[usize]) -> hdf5::Result<Dataset> {
+    group
+        .new_dataset::<T>()
+        .shape(shape)
+        .fill_time(FillTime::Never)
+        .create(name)
+}
+
+/// `/xdmf/connectivity`: row i holds i, generated one block at a time.
+fn write_connectivity<T>(group: &Group, xfer: &Transfer, layout: &Layout) -> hdf5::Result<()>
+where
+    T: H5Type + Copy + TryFrom<u64>,
+{
+    let ds = column::<T>(group, "connectivity", &[layout.total as usize])?;
+    let mut buf: Vec<T> = Vec::with_capacity(layout.local.min(BLOCK_ROWS));
+    for b in 0..layout.blocks {
+        let rows = layout.block(b);
+        let first = layout.offset + rows.start as u64;
+        buf.clear();
+        for i in 0..rows.len() as u64 {
+            let index = T::try_from(first + i).map_err(|_| "connectivity index out of range")?;
+            buf.push(index);
+        }
+        xfer.write_rows(&ds, first, &buf, 1)?;
+    }
+    Ok(())
+}
+
+/// `/diagnostics/<stage>`: created by every rank, data written by rank 0
+/// (the trace is identical everywhere; the others join with empty selections).
+fn write_diagnostics(
+    file: &File,
+    xfer: &Transfer,
+    layout: &Layout,
+    trace: &RunTrace,
+    stages: &Stages,
+) -> hdf5::Result<()> {
+    let group = file.create_group("diagnostics")?;
+    str_attr(&group, "stages", &stages.names.join(","))?;
+    for (stage, name) in trace.stages.iter().zip(&stages.names) {
+        let ds = group
+            .new_dataset::<f64>()
+            .shape([stage.rows.len(), 6])
+            .create(name.as_str())?;
+        str_attr(&ds, "columns", DIAGNOSTIC_COLUMNS)?;
+        if stage.rows.is_empty() {
+            continue;
+        }
+        let rows: Vec<f64> = if layout.root {
+            stage
+                .rows
+                .iter()
+                .flat_map(|r| {
+                    [
+                        r.elapsed,
+                        r.particles as f64,
+                        r.packing_fraction,
+                        r.overlapping_pairs as f64,
+                        r.max_overlap,
+                        r.changed as f64,
+                    ]
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        xfer.write_rows(&ds, 0, &rows, 6)?;
+    }
+    Ok(())
+}
+
+fn write_attributes(file: &File, a: &FileAttributes, stages: &Stages) -> hdf5::Result<()> {
+    array_attr(file, "box_lo", &a.box_lo)?;
+    array_attr(file, "box_hi", &a.box_hi)?;
+    array_attr(file, "periodic", &a.periodic)?;
+    scalar_attr(file, "seed", a.seed)?;
+    str_attr(file, "algorithm", &a.algorithm)?;
+    scalar_attr(file, "packing_fraction", a.packing_fraction)?;
+    if let Some(t) = a.target_fraction {
+        scalar_attr(file, "target_fraction", t)?;
+    }
+    scalar_attr(file, "n_particles", a.n_particles)?;
+    scalar_attr(file, "n_ranks", a.n_ranks)?;
+    str_attr(file, "packgen_version", &a.packgen_version)?;
+    str_attr(file, "scene", &a.scene)?;
+    scalar_attr(file, "max_overlap", a.max_overlap)?;
+    scalar_attr(file, "overlapping_pairs", a.overlapping_pairs)?;
+    str_attr(file, "stages_run", &a.stages_run)?;
+    for (name, &seconds) in stages.names.iter().zip(&stages.seconds) {
+        scalar_attr(file, &format!("time_{name}"), seconds)?;
+    }
+    Ok(())
+}
+
+fn scalar_attr<T: H5Type>(loc: &Location, name: &str, value: T) -> hdf5::Result<()> {
+    loc.new_attr::<T>()
+        .shape(())
+        .create(name)?
+        .write_scalar(&value)
+}
+
+fn array_attr<T: H5Type>(loc: &Location, name: &str, values: &[T]) -> hdf5::Result<()> {
+    loc.new_attr::<T>()
+        .shape([values.len()])
+        .create(name)?
+        .write_raw(values)
+}
+
+/// A variable-length UTF-8 string attribute (h5py reads it as `str`; its
+/// text lives in the global heap, so a long scene has no 64 KiB limit).
+fn str_attr(loc: &Location, name: &str, value: &str) -> hdf5::Result<()> {
+    let value: VarLenUnicode = value
+        .parse()
+        .map_err(|e| format!("attribute {name}: {e}"))?;
+    loc.new_attr::<VarLenUnicode>()
+        .shape(())
+        .create(name)?
+        .write_scalar(&value)
+}
+
+/// Rank 0, after every rank closed the HDF5 file: writes the sidecar under a
+/// temporary name, then renames the HDF5 file and the sidecar into place.
+/// On failure removes what it wrote, so that neither final name appears.
+fn publish(path: &Path, h5_tmp: &Path, sidecar: &Path, xmf_tmp: &Path, n: u64) -> Result<()> {
+    let fail = |at: &Path, what: &str, e: std::io::Error| Error::Write {
+        path: at.to_path_buf(),
+        message: format!("{what}: {e}"),
+    };
+    let h5_name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let text = xdmf::render(&h5_name, n, Connectivity::for_count(n));
+    // HDF5 does not flush to disk on close; do it before the rename makes the
+    // file visible, so that a crash cannot leave a renamed but partial file.
+    let synced = fs::File::open(h5_tmp).and_then(|f| f.sync_all());
+    if let Err(e) = synced.and_then(|()| xdmf::write_file(xmf_tmp, &text)) {
+        let _ = fs::remove_file(xmf_tmp);
+        let _ = fs::remove_file(h5_tmp);
+        return Err(fail(sidecar, "writing the XDMF sidecar", e));
+    }
+    if let Err(e) = fs::rename(h5_tmp, path) {
+        let _ = fs::remove_file(xmf_tmp);
+        let _ = fs::remove_file(h5_tmp);
+        return Err(fail(path, "renaming the finished file into place", e));
+    }
+    if let Err(e) = fs::rename(xmf_tmp, sidecar) {
+        let _ = fs::remove_file(xmf_tmp);
+        let _ = fs::remove_file(path);
+        return Err(fail(sidecar, "renaming the XDMF sidecar into place", e));
+    }
+    // Make the renames durable (best effort: not every file system allows
+    // opening a directory).
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::Local;
+    use crate::trace::{StageTrace, TraceRow};
+
+    fn attrs(n: u64) -> FileAttributes {
+        FileAttributes {
+            box_lo: [0.0, -1.0, 2.0],
+            box_hi: [10.0, 9.0, 12.5],
+            periodic: [1, 0, 1],
+            seed: 0xDEAD_BEEF_0123_4567,
+            algorithm: "alg2".into(),
+            packing_fraction: 0.2767,
+            target_fraction: Some(0.25),
+            n_particles: n,
+            n_ranks: 3,
+            packgen_version: "0.1.0".into(),
+            scene: "[box]\nsize = [10, 10, 10]\n# ünïcödé\n".into(),
+            max_overlap: 1.5e-12,
+            overlapping_pairs: 0,
+            stages_run: "insert,delete".into(),
+        }
+    }
+
+    fn row(i: u64) -> TraceRow {
+        TraceRow {
+            elapsed: 0.5 * i as f64,
+            particles: 1000 - i,
+            packing_fraction: 0.3 - 0.01 * i as f64,
+            overlapping_pairs: 40 - i,
+            max_overlap: 0.1 / (i + 1) as f64,
+            changed: 7 * i,
+        }
+    }
+
+    fn trace() -> RunTrace {
+        RunTrace {
+            stages: vec![
+                StageTrace {
+                    name: "insert".into(),
+                    seconds: 0.125,
+                    rows: vec![row(0)],
+                },
+                StageTrace {
+                    name: "delete".into(),
+                    seconds: 2.5,
+                    rows: (0..5).map(row).collect(),
+                },
+                StageTrace {
+                    name: "refill".into(),
+                    seconds: 0.0,
+                    rows: vec![],
+                },
+            ],
+        }
+    }
+
+    fn particles(n: usize) -> (Vec<[f64; 3]>, Vec<f64>, Vec<u64>) {
+        let pos = (0..n)
+            .map(|i| [i as f64, 0.5 * i as f64, -(i as f64)])
+            .collect();
+        let rad = (0..n).map(|i| 0.1 + 0.001 * i as f64).collect();
+        let id = (0..n as u64).map(|i| i * 1_000_003 + (1 << 40)).collect();
+        (pos, rad, id)
+    }
+
+    fn check_common(f: &PackingFile, a: &FileAttributes) {
+        assert_eq!(f.box_lo, a.box_lo);
+        assert_eq!(f.box_hi, a.box_hi);
+        assert_eq!(f.periodic, a.periodic);
+        assert_eq!(f.packing_fraction, a.packing_fraction);
+        assert_eq!(f.n_ranks, a.n_ranks);
+        assert_eq!(f.seed, a.seed);
+        assert_eq!(f.scene, a.scene);
+        assert_eq!(f.algorithm, a.algorithm);
+        assert_eq!(f.target_fraction, a.target_fraction);
+        let t = trace();
+        assert_eq!(f.diagnostics.len(), t.stages.len());
+        for ((name, rows), stage) in f.diagnostics.iter().zip(&t.stages) {
+            assert_eq!(name, &stage.name);
+            let expected: Vec<[f64; 6]> = stage
+                .rows
+                .iter()
+                .map(|r| {
+                    [
+                        r.elapsed,
+                        r.particles as f64,
+                        r.packing_fraction,
+                        r.overlapping_pairs as f64,
+                        r.max_overlap,
+                        r.changed as f64,
+                    ]
+                })
+                .collect();
+            assert_eq!(rows, &expected);
+        }
+    }
+
+    /// The attributes `PackingFile` does not carry, read directly.
+    fn check_extra_attributes(path: &Path, a: &FileAttributes) {
+        let file = File::open(path).unwrap();
+        let s = |name: &str| -> String {
+            file.attr(name)
+                .unwrap()
+                .read_scalar::<VarLenUnicode>()
+                .unwrap()
+                .as_str()
+                .to_owned()
+        };
+        let u = |name: &str| -> u64 { file.attr(name).unwrap().read_scalar::<u64>().unwrap() };
+        let f = |name: &str| -> f64 { file.attr(name).unwrap().read_scalar::<f64>().unwrap() };
+        assert_eq!(u("n_particles"), a.n_particles);
+        assert_eq!(u("overlapping_pairs"), a.overlapping_pairs);
+        assert_eq!(f("max_overlap"), a.max_overlap);
+        assert_eq!(s("packgen_version"), a.packgen_version);
+        assert_eq!(s("stages_run"), a.stages_run);
+        assert_eq!(f("time_insert"), 0.125);
+        assert_eq!(f("time_delete"), 2.5);
+        assert_eq!(f("time_refill"), 0.0);
+        let mut names = file.attr_names().unwrap();
+        names.sort();
+        let mut expected = vec![
+            "algorithm",
+            "box_hi",
+            "box_lo",
+            "max_overlap",
+            "n_particles",
+            "n_ranks",
+            "overlapping_pairs",
+            "packgen_version",
+            "packing_fraction",
+            "periodic",
+            "scene",
+            "seed",
+            "stages_run",
+            "time_delete",
+            "time_insert",
+            "time_refill",
+        ];
+        if a.target_fraction.is_some() {
+            expected.push("target_fraction");
+        }
+        expected.sort();
+        assert_eq!(names, expected);
+        let conn = file.dataset("xdmf/connectivity").unwrap();
+        assert_eq!(conn.shape(), vec![a.n_particles as usize]);
+        if a.n_particles > 0 {
+            let c = conn.read_raw::<i64>().unwrap();
+            assert!(c.iter().enumerate().all(|(i, &v)| v == i as i64));
+        }
+    }
+
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn per_particle_radius_round_trips() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pack.h5");
+        let (pos, rad, id) = particles(1234);
+        let p = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::PerParticle(&rad),
+            id: &id,
+        };
+        let a = attrs(1234);
+        write_packing(&path, &Local, &p, &a, &trace()).unwrap();
+        assert_eq!(listing(dir.path()), vec!["pack.h5", "pack.xmf"]);
+
+        let f = read_packing(&path).unwrap();
+        assert_eq!(f.position, pos);
+        assert_eq!(f.radius, rad);
+        assert_eq!(f.id, id);
+        check_common(&f, &a);
+        check_extra_attributes(&path, &a);
+
+        let xmf = fs::read_to_string(dir.path().join("pack.xmf")).unwrap();
+        assert!(xmf.contains("<DataItem Dimensions=\"1234 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">pack.h5:/particles/position</DataItem>"));
+        assert!(xmf.contains("NumberOfElements=\"1234\""));
+    }
+
+    #[test]
+    fn uniform_radius_is_written_as_a_column_over_several_blocks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("uniform.h5");
+        let n = BLOCK_ROWS + 17; // two blocks, the second short
+        let (pos, _, id) = particles(n);
+        let p = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::Uniform(0.375),
+            id: &id,
+        };
+        let mut a = attrs(n as u64);
+        a.target_fraction = None;
+        write_packing(&path, &Local, &p, &a, &trace()).unwrap();
+
+        let f = read_packing(&path).unwrap();
+        assert_eq!(f.radius.len(), n);
+        assert!(f.radius.iter().all(|&r| r == 0.375));
+        assert_eq!(f.position, pos);
+        assert_eq!(f.id, id);
+        check_common(&f, &a);
+        check_extra_attributes(&path, &a);
+    }
+
+    #[test]
+    fn empty_packing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.h5");
+        let p = LocalParticles {
+            position: &[],
+            radius: RadiusColumn::Uniform(1.0),
+            id: &[],
+        };
+        let a = attrs(0);
+        write_packing(&path, &Local, &p, &a, &trace()).unwrap();
+        let f = read_packing(&path).unwrap();
+        assert!(f.position.is_empty() && f.radius.is_empty() && f.id.is_empty());
+        check_common(&f, &a);
+        check_extra_attributes(&path, &a);
+        let file = File::open(&path).unwrap();
+        assert_eq!(
+            file.dataset("particles/position").unwrap().shape(),
+            vec![0, 3]
+        );
+    }
+
+    #[test]
+    fn overwrites_an_existing_packing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("again.h5");
+        let (pos, rad, id) = particles(10);
+        let p = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::PerParticle(&rad),
+            id: &id,
+        };
+        write_packing(&path, &Local, &p, &attrs(10), &trace()).unwrap();
+        let p = LocalParticles {
+            position: &pos[..4],
+            radius: RadiusColumn::Uniform(2.0),
+            id: &id[..4],
+        };
+        write_packing(&path, &Local, &p, &attrs(4), &trace()).unwrap();
+        assert_eq!(read_packing(&path).unwrap().radius, vec![2.0; 4]);
+        assert_eq!(listing(dir.path()), vec!["again.h5", "again.xmf"]);
+    }
+
+    #[test]
+    fn failed_write_leaves_nothing_behind() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.h5");
+        let (pos, rad, id) = particles(100);
+        let p = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::PerParticle(&rad),
+            id: &id,
+        };
+        // Fails after the datasets are written: an attribute string with NUL.
+        let mut a = attrs(100);
+        a.scene = "bad\0scene".into();
+        let err = write_packing(&path, &Local, &p, &a, &trace()).unwrap_err();
+        assert!(matches!(err, Error::Write { .. }), "{err}");
+        assert_eq!(listing(dir.path()), Vec::<String>::new());
+
+        // A file that was there before stays as it was.
+        fs::write(&path, b"previous").unwrap();
+        write_packing(&path, &Local, &p, &a, &trace()).unwrap_err();
+        assert_eq!(listing(dir.path()), vec!["bad.h5"]);
+        assert_eq!(fs::read(&path).unwrap(), b"previous");
+    }
+
+    #[test]
+    fn inconsistent_input_is_refused_before_writing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.h5");
+        let (pos, rad, id) = particles(5);
+        let short = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::PerParticle(&rad[..4]),
+            id: &id,
+        };
+        assert!(write_packing(&path, &Local, &short, &attrs(5), &trace()).is_err());
+        let p = LocalParticles {
+            position: &pos,
+            radius: RadiusColumn::PerParticle(&rad),
+            id: &id,
+        };
+        assert!(write_packing(&path, &Local, &p, &attrs(6), &trace()).is_err());
+        assert!(write_packing(&dir.path().join("x.xmf"), &Local, &p, &attrs(5), &trace()).is_err());
+        let missing = dir.path().join("no/such/dir/x.h5");
+        assert!(write_packing(&missing, &Local, &p, &attrs(5), &trace()).is_err());
+        assert_eq!(listing(dir.path()), Vec::<String>::new());
+    }
+
+    #[test]
+    fn stage_names_are_unique_and_safe() {
+        let t = RunTrace {
+            stages: ["relax", "relax", "a/b", "", "x,y", "relax"]
+                .iter()
+                .map(|n| StageTrace {
+                    name: n.to_string(),
+                    seconds: 1.0,
+                    rows: vec![],
+                })
+                .collect(),
+        };
+        assert_eq!(
+            stage_names(&t),
+            vec!["relax", "relax_2", "a_b", "stage", "x_y", "relax_3"]
+        );
+    }
+
+    #[test]
+    fn temporary_name_is_hidden_next_to_the_target() {
+        assert_eq!(
+            temporary_path(Path::new("d/p.h5")).unwrap(),
+            Path::new("d/.p.h5.partial")
+        );
+        assert_eq!(
+            temporary_path(Path::new("p.h5")).unwrap(),
+            Path::new(".p.h5.partial")
+        );
+        assert!(temporary_path(Path::new("/")).is_err());
+    }
+}

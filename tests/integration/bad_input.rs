@@ -1,0 +1,158 @@
+//! Bad input: one clear line naming the option, exit status 2, no output
+//! file, and never a panic.
+
+use crate::common::*;
+use std::fs;
+
+/// Runs packgen with `args` in a fresh directory and checks the refusal.
+fn refused(args: &[&str], names: &str) {
+    let dir = tempdir();
+    fs::write(
+        dir.path().join("unknown.toml"),
+        "box = [20, 20, 20]\nradiuss = 1\n",
+    )
+    .unwrap();
+    fs::write(dir.path().join("bad_seed.toml"), "seed = \"abc\"\n").unwrap();
+    let mut cmd = packgen();
+    cmd.args(args).args(["-o", "out.h5"]);
+    let out = run_in(dir.path(), cmd);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{args:?}: exit status {:?}, stderr {stderr}",
+        out.status.code()
+    );
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{args:?}: expected one line, got {stderr}");
+    assert!(
+        lines[0].contains(names),
+        "{args:?}: '{}' does not name {names}",
+        lines[0]
+    );
+    let left: Vec<_> = fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left.len(), 2, "{args:?} left files behind: {left:?}");
+}
+
+#[test]
+fn sizes_and_box() {
+    refused(&["--radius", "-1"], "--radius");
+    refused(&["--radius", "0"], "--radius");
+    refused(&["--radius", "nan"], "--radius");
+    refused(&["--box", "10,10"], "--box");
+    refused(&["--box", "0,10,10"], "--box");
+    refused(&["--box", "nan,10,10"], "--box");
+    refused(&["--box", "-5,10,10"], "--box");
+    refused(&["--box", "10,10,10", "--radius", "6"], "--box");
+    refused(
+        &["--box", "10,10,10", "--radius", "3", "--periodic", "x"],
+        "--box",
+    );
+}
+
+#[test]
+fn size_distributions() {
+    refused(&["--psd", "normal:-10,1"], "--psd");
+    refused(&["--psd", "uniform:2,1"], "--psd");
+    refused(&["--psd", "uniform:0,1"], "--psd");
+    refused(&["--psd", "lognormal:1"], "--psd");
+    refused(&["--psd", "gamma:1,2"], "--psd");
+    refused(&["--psd", "discrete:1@0,2@0"], "--psd");
+    refused(&["--psd", "uniform:0.5,1", "--psd-clip", "2,3"], "--psd");
+    refused(
+        &["--psd", "uniform:0.5,1", "--psd-clip", "3,2"],
+        "--psd-clip",
+    );
+    refused(&["--psd", "uniform:0.5,1", "--radius", "1"], "--radius");
+}
+
+#[test]
+fn algorithm_and_fractions() {
+    refused(&["--algorithm", "7"], "--algorithm");
+    refused(&["--target-fraction", "0.9"], "--target-fraction");
+    refused(&["--target-fraction", "-0.1"], "--target-fraction");
+    refused(&["--insertion-fraction", "-1"], "--insertion-fraction");
+    refused(&["--insertion-fraction", "0"], "--insertion-fraction");
+    refused(&["--overlap-threshold", "-0.5"], "--overlap-threshold");
+    refused(&["--min-overlaps", "0"], "--min-overlaps");
+    refused(&["--periodic", "xw"], "--periodic");
+    refused(&["--threads", "0"], "--threads");
+}
+
+#[test]
+fn files_and_numbers() {
+    refused(&["missing.toml"], "missing.toml");
+    refused(&["unknown.toml"], "radiuss");
+    refused(&["bad_seed.toml"], "seed");
+    refused(&["--seed", "abc"], "--seed");
+    refused(&["--no-such-option"], "--no-such-option");
+}
+
+#[test]
+fn output_directory_must_exist() {
+    let dir = tempdir();
+    let mut cmd = packgen();
+    cmd.args(["-o", "no/such/dir/out.h5"]);
+    let out = run_in(dir.path(), cmd);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not exist"));
+}
+
+#[test]
+fn existing_output_is_left_untouched_without_force() {
+    let dir = tempdir();
+    let path = dir.path().join("out.h5");
+    fs::write(&path, b"precious").unwrap();
+    let mut cmd = packgen();
+    cmd.args(["-q", "-o", "out.h5"]);
+    let out = run_in(dir.path(), cmd);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(fs::read(&path).unwrap(), b"precious");
+    ok(dir.path(), &["-q", "-o", "out.h5", "--force"]);
+    assert_ne!(fs::read(&path).unwrap(), b"precious");
+}
+
+#[test]
+fn unreachable_target_fails_without_a_file_unless_best_effort() {
+    let dir = tempdir();
+    let mut cmd = packgen();
+    cmd.args([
+        "-q",
+        "--box",
+        "10,10,10",
+        "--target-fraction",
+        "0.5",
+        "-o",
+        "t.h5",
+    ]);
+    let out = run_in(dir.path(), cmd);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0.5"));
+    assert!(!dir.path().join("t.h5").exists());
+    ok(
+        dir.path(),
+        &[
+            "-q",
+            "--box",
+            "10,10,10",
+            "--target-fraction",
+            "0.5",
+            "--best-effort",
+            "-o",
+            "t.h5",
+        ],
+    );
+    let file = read(&dir.path().join("t.h5"));
+    assert!(file.packing_fraction < 0.5);
+    assert_eq!(file.target_fraction, Some(0.5));
+}

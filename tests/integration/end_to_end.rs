@@ -1,0 +1,161 @@
+//! Whole runs on one process: the default scene, the output contract, and
+//! independence from the thread count.
+
+use crate::common::*;
+use std::f64::consts::PI;
+
+#[test]
+fn default_scene_writes_a_valid_packing_and_sidecar() {
+    let dir = tempdir();
+    let out = ok(dir.path(), &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    for word in [
+        "particles",
+        "packing fraction",
+        "overlapping pairs",
+        "max overlap",
+        "stage times",
+    ] {
+        assert!(stderr.contains(word), "summary lacks '{word}': {stderr}");
+    }
+    let h5 = dir.path().join("packing.h5");
+    assert!(dir.path().join("packing.xmf").exists());
+    let file = read(&h5);
+    assert_eq!(file.box_lo, [0.0; 3]);
+    assert_eq!(file.box_hi, [20.0; 3]);
+    assert_eq!(file.periodic, [0; 3]);
+    assert_eq!(file.n_ranks, 1);
+    assert_eq!(file.algorithm, "2");
+    assert!(file.scene.contains("box = [20.0, 20.0, 20.0]"));
+    // The reported packing fraction is the one the data gives.
+    let phi: f64 = file
+        .radius
+        .iter()
+        .map(|r| 4.0 / 3.0 * PI * r.powi(3))
+        .sum::<f64>()
+        / 8000.0;
+    assert!(
+        (phi - file.packing_fraction).abs() < 1e-12,
+        "{phi} vs {}",
+        file.packing_fraction
+    );
+    assert!(
+        file.packing_fraction > 0.2 && file.packing_fraction < 0.35,
+        "phi {}",
+        file.packing_fraction
+    );
+    // Canonical order: cell, then id (the cell is the id's upper bits).
+    assert!(file.id.windows(2).all(|w| w[0] < w[1]));
+    let stages: Vec<&str> = file.diagnostics.iter().map(|d| d.0.as_str()).collect();
+    assert!(
+        stages.contains(&"insert") && stages.contains(&"delete"),
+        "{stages:?}"
+    );
+    let delete = &file.diagnostics.iter().find(|d| d.0 == "delete").unwrap().1;
+    assert!(delete.len() > 2, "one row per round");
+    assert!((delete.last().unwrap()[2] - file.packing_fraction).abs() < 1e-12);
+    if let Some(ok) = independent_check(&h5, "1e-9") {
+        assert!(ok, "check_packing rejects the default packing");
+    }
+}
+
+#[test]
+fn scene_file_and_overrides() {
+    let dir = tempdir();
+    std::fs::write(
+        dir.path().join("scene.toml"),
+        "box = [12, 10, 8]\norigin = [1e6, -5, 0]\npsd = \"uniform:0.5,1.0\"\nperiodic = \"xz\"\nalgorithm = 1\nseed = 4\noutput = \"a.h5\"\n",
+    )
+    .unwrap();
+    ok(dir.path(), &["-q", "scene.toml", "--seed", "5"]);
+    let file = read(&dir.path().join("a.h5"));
+    assert_eq!(file.seed, 5);
+    assert_eq!(file.periodic, [1, 0, 1]);
+    assert_eq!(file.box_lo, [1e6, -5.0, 0.0]);
+    assert!(file.radius.iter().all(|&r| (0.5..=1.0).contains(&r)));
+    assert!(file.radius.iter().any(|&r| r != file.radius[0]));
+    if let Some(ok) = independent_check(&dir.path().join("a.h5"), "1e-9") {
+        assert!(ok);
+    }
+}
+
+#[test]
+fn target_fraction_is_met_from_above() {
+    let dir = tempdir();
+    ok(
+        dir.path(),
+        &["-q", "--target-fraction", "0.2", "-o", "t.h5"],
+    );
+    let file = read(&dir.path().join("t.h5"));
+    let one = 4.0 / 3.0 * PI / 8000.0;
+    assert!(
+        file.packing_fraction <= 0.2 && file.packing_fraction > 0.2 - one,
+        "{}",
+        file.packing_fraction
+    );
+}
+
+#[test]
+fn same_packing_on_any_number_of_threads() {
+    for args in [
+        vec![
+            "--psd",
+            "uniform:0.4,1.0",
+            "--periodic",
+            "xyz",
+            "--algorithm",
+            "2",
+            "--box",
+            "16,12,12",
+        ],
+        vec![
+            "--algorithm",
+            "1",
+            "--box",
+            "16,12,12",
+            "--insertion-fraction",
+            "3",
+        ],
+    ] {
+        let dir = tempdir();
+        let mut one = args.clone();
+        one.extend(["-q", "--threads", "1", "-o", "one.h5"]);
+        let mut two = args.clone();
+        two.extend(["-q", "--threads", "2", "-o", "two.h5"]);
+        ok(dir.path(), &one);
+        ok(dir.path(), &two);
+        assert_same_particles(
+            &read(&dir.path().join("one.h5")),
+            &read(&dir.path().join("two.h5")),
+            "threads 1 vs 2",
+        );
+    }
+}
+
+#[test]
+fn help_explains_every_option() {
+    let dir = tempdir();
+    let out = ok(dir.path(), &["--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for opt in [
+        "--box",
+        "--origin",
+        "--radius",
+        "--psd",
+        "--psd-clip",
+        "--periodic",
+        "--algorithm",
+        "--insertion-fraction",
+        "--min-overlaps",
+        "--overlap-threshold",
+        "--target-fraction",
+        "--best-effort",
+        "--seed",
+        "--output",
+        "--force",
+        "--quiet",
+        "--threads",
+    ] {
+        assert!(text.contains(opt), "--help lacks {opt}");
+    }
+}
