@@ -11,7 +11,7 @@ use std::path::PathBuf;
 const AFTER_HELP: &str = "\
 Every option overrides the same key of the scene file (keys are the option names with
 '_' for '-': box, origin, radius, psd, psd_clip, periodic, algorithm, insertion_fraction,
-min_overlaps, overlap_threshold, target_fraction, best_effort, seed, output).
+min_overlaps, overlap_threshold, target_fraction, best_effort, seed, output, refill).
 Without a scene file packgen runs its embedded default scene (the seed report's):
 
     box = [20.0, 20.0, 20.0]
@@ -49,9 +49,9 @@ pub struct Cli {
     /// [default: none].
     #[arg(long, value_name = "AXES")]
     pub periodic: Option<String>,
-    /// Deletion algorithm: 1 (keep in order, delete what overlaps) or 2 (delete the most
-    /// overlapped first) [default: 2].
-    #[arg(long, value_name = "1|2")]
+    /// Deletion algorithm: 1 (keep in order, delete what overlaps), 2 (delete the most
+    /// overlapped first) or priority (keep the least overlapped first) [default: 2].
+    #[arg(long, value_name = "1|2|priority")]
     pub algorithm: Option<String>,
     /// Sum of candidate volumes / box volume [default: 1.0, near the best of either
     /// algorithm; see README].
@@ -83,6 +83,10 @@ pub struct Cli {
     /// Print nothing but errors.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Refill: random sequential addition into the empty space after deletion, with N
+    /// attempts per cell [default: 0, no refill].
+    #[arg(long, value_name = "N")]
+    pub refill: Option<i64>,
     /// Threads per rank [default: all cores, or RAYON_NUM_THREADS].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
@@ -118,6 +122,7 @@ impl Cli {
             best_effort: self.best_effort.then_some(true),
             seed: self.seed,
             output: self.output.clone(),
+            refill: self.refill,
         })
     }
 

@@ -5,7 +5,7 @@
 //! [`particles`] laid out by [`plan`]:
 //!
 //! ```text
-//! scene -> plan -> insert -> delete -> (refill) -> measure -> write
+//! scene -> plan -> insert -> delete -> (refill) -> (to target) -> (relax) -> measure -> write
 //! ```
 //!
 //! [`run::run`] drives it; `main.rs` only parses arguments and maps errors to
@@ -22,6 +22,9 @@ pub mod measure;
 pub mod particles;
 pub mod plan;
 pub mod psd;
+pub mod refill;
+pub mod relax;
+pub mod report;
 pub mod rng;
 pub mod run;
 pub mod scene;

@@ -173,6 +173,70 @@ impl Plan {
     }
 }
 
+impl Plan {
+    /// The cells around local cell `c` with the shift that brings each one's
+    /// particles next to `c` across periodic faces: a particle `j` of an
+    /// entry is at `position[j] + shift` relative to `c`'s frame. On a
+    /// periodic axis of two cells both images of the other cell are listed
+    /// (at most one can be within reach, as the side is at least two reaches).
+    pub fn neighbour_images(&self, c: usize) -> NeighbourImages {
+        let g = &self.grid;
+        let cc = self.coords_of_local(c);
+        let axis = |a: usize| -> ([(usize, f64); 3], usize) {
+            let n = g.n[a];
+            let mut out = [(cc[a], 0.0); 3];
+            let mut len = 1;
+            if cc[a] > 0 {
+                out[len] = (cc[a] - 1, 0.0);
+                len += 1;
+            } else if g.periodic[a] && n > 1 {
+                out[len] = (n - 1, -g.len[a]);
+                len += 1;
+            }
+            if cc[a] + 1 < n {
+                out[len] = (cc[a] + 1, 0.0);
+                len += 1;
+            } else if g.periodic[a] && n > 1 {
+                out[len] = (0, g.len[a]);
+                len += 1;
+            }
+            (out, len)
+        };
+        let (x, lx) = axis(0);
+        let (y, ly) = axis(1);
+        let (z, lz) = axis(2);
+        let mut out = NeighbourImages {
+            cells: [(0, [0.0; 3]); 27],
+            len: 0,
+        };
+        for &(cx, sx) in &x[..lx] {
+            for &(cy, sy) in &y[..ly] {
+                for &(cz, sz) in &z[..lz] {
+                    if let Some(l) = self.local_of_coords([cx, cy, cz]) {
+                        out.cells[out.len] = (l as u32, [sx, sy, sz]);
+                        out.len += 1;
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The cells around one cell, each with its periodic image shift.
+#[derive(Debug, Clone, Copy)]
+pub struct NeighbourImages {
+    cells: [(u32, [f64; 3]); 27],
+    len: usize,
+}
+
+impl NeighbourImages {
+    /// (local cell, shift) pairs.
+    pub fn as_slice(&self) -> &[(u32, [f64; 3])] {
+        &self.cells[..self.len]
+    }
+}
+
 /// The cells around one cell.
 #[derive(Debug, Clone, Copy)]
 pub struct NeighbourCells {

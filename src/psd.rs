@@ -135,12 +135,14 @@ impl SizeDistribution {
                 }
             }
             "discrete" => Self::parse_discrete(args)?,
-            other => return Err(Error::invalid(
-                FIELD,
-                format!(
+            other => {
+                return Err(Error::invalid(
+                    FIELD,
+                    format!(
                     "unknown distribution '{other}'; allowed: uniform, normal, lognormal, discrete"
                 ),
-            )),
+                ))
+            }
         };
         Self::truncate(law, clip)
     }

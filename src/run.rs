@@ -3,13 +3,15 @@
 //! reads at the end. Progress and summary come from rank 0 alone.
 
 use crate::comm::Comm;
-use crate::delete::{greedy, min_overlaps, state, to_target, Context};
+use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
 use crate::error::{Error, Result};
+use crate::ghost;
 use crate::grid::CellGrid;
 use crate::insert::{self, InsertParams};
 use crate::measure::{self, Stats};
 use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
+use crate::refill;
 use crate::scene::{Algorithm, Scene};
 use crate::trace::{RunTrace, StageClock};
 use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
@@ -155,52 +157,43 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
         &mut trace,
         &progress,
     );
+    compact(&mut particles, &states);
 
-    let mut target_reached = None;
-    if let Some(target) = scene.target_fraction {
-        let now =
-            measure::measure_fraction(&plan, &particles, comm, |i| states[i] & state::DELETED == 0);
-        if now.1 + 1e-12 < target {
-            target_reached = Some(false);
-            let message = format!(
-                "deletion reached {:.4}; algorithm {} cannot reach {target} (try a lower target, another insertion fraction, or --best-effort to keep the {:.4} packing)",
-                now.1,
-                scene.algorithm.name(),
-                now.1
-            );
-            if !scene.best_effort {
-                return Err(Error::TargetNotReached { target, message });
-            }
-            progress.say(|| format!("warning: target {target} not reached; {message}"));
-        } else {
-            target_reached = Some(true);
-            let mut clock = StageClock::start("to_target");
-            let deleted = to_target::run(
-                &plan,
-                &particles,
-                comm,
-                &mut states,
-                scene.seed,
-                measure::fixed_of(target),
-            );
-            let after = measure::measure_fraction(&plan, &particles, comm, |i| {
-                states[i] & state::DELETED == 0
-            });
-            clock.row(after.0, after.1, 0, 0.0, deleted);
-            progress.say(|| {
-                format!(
-                    "to_target: deleted {deleted} at random, packing fraction {:.4}",
-                    after.1
-                )
-            });
-            clock.finish(&mut trace);
-        }
+    if scene.refill > 0 {
+        let mut clock = StageClock::start("refill");
+        let added = refill::refill(
+            &plan,
+            comm,
+            &mut particles,
+            &scene.sizes,
+            scene.seed,
+            scene.refill,
+        );
+        let st = measure::measure_fraction(&plan, &particles, comm, |_| true);
+        clock.row(st.0, st.1, 0, 0.0, added);
+        progress.say(|| {
+            format!(
+                "refill: added {added}, {} particles, packing fraction {:.4}, {:.2} s",
+                st.0,
+                st.1,
+                clock.elapsed()
+            )
+        });
+        clock.finish(&mut trace);
     }
 
-    let keep: Vec<bool> = states.iter().map(|s| s & state::DELETED == 0).collect();
-    drop(states);
-    particles.retain(&keep);
-    drop(keep);
+    let target_reached = match scene.target_fraction {
+        Some(target) => Some(reduce_to_target(
+            scene,
+            target,
+            &plan,
+            &mut particles,
+            comm,
+            &mut trace,
+            &progress,
+        )?),
+        None => None,
+    };
 
     let mut clock = StageClock::start("measure");
     let stats = measure::measure(&plan, &particles, comm, |_| true);
@@ -225,6 +218,61 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     };
     progress.say(|| summary_text(scene, &summary));
     Ok(summary)
+}
+
+/// Drops the particles marked deleted (halo copies too: their states are fresh).
+fn compact(particles: &mut Particles, states: &[u8]) {
+    let keep: Vec<bool> = states.iter().map(|s| s & state::DELETED == 0).collect();
+    particles.retain(&keep);
+}
+
+/// Deletes random particles down to `target`; Ok(false) when the packing is
+/// already below it and `--best-effort` allows going on.
+fn reduce_to_target(
+    scene: &Scene,
+    target: f64,
+    plan: &Plan,
+    particles: &mut Particles,
+    comm: &dyn Comm,
+    trace: &mut RunTrace,
+    progress: &Progress,
+) -> Result<bool> {
+    let now = measure::measure_fraction(plan, particles, comm, |_| true);
+    if now.1 + 1e-12 < target {
+        let message = format!(
+            "the packing reached {:.4}; algorithm {} cannot reach {target} (try a lower target, another insertion fraction, --refill, or --best-effort to keep the {:.4} packing)",
+            now.1,
+            scene.algorithm.name(),
+            now.1
+        );
+        if !scene.best_effort {
+            return Err(Error::TargetNotReached { target, message });
+        }
+        progress.say(|| format!("warning: target {target} not reached; {message}"));
+        return Ok(false);
+    }
+    let mut clock = StageClock::start("to_target");
+    let mut states = vec![0u8; particles.len()];
+    let deleted = to_target::run(
+        plan,
+        particles,
+        comm,
+        &mut states,
+        scene.seed,
+        measure::fixed_of(target),
+    );
+    ghost::refresh_halo(plan, comm, particles, &mut states);
+    compact(particles, &states);
+    let after = measure::measure_fraction(plan, particles, comm, |_| true);
+    clock.row(after.0, after.1, 0, 0.0, deleted);
+    progress.say(|| {
+        format!(
+            "to_target: deleted {deleted} at random, packing fraction {:.4}",
+            after.1
+        )
+    });
+    clock.finish(trace);
+    Ok(true)
 }
 
 fn run_deletion(
@@ -253,6 +301,13 @@ fn run_deletion(
                 progress.say(|| {
                     format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
                 });
+            });
+        }
+        Algorithm::Priority => {
+            priority::run(&ctx, states, |round, deleted, s| {
+                let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
+                clock.row(st.0, st.1, 0, 0.0, deleted);
+                progress.say(|| format!("delete (priority): round {round:>3}: deleted {deleted:>10}, {} undecided or kept, packing fraction {:.4}", st.0, st.1));
             });
         }
     }

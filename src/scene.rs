@@ -26,17 +26,20 @@ pub enum Algorithm {
     Greedy,
     /// Seed algorithm 2: delete the most overlapped first.
     MinOverlaps,
+    /// Keep the least overlapped first (minimum-degree greedy).
+    Priority,
 }
 
 impl Algorithm {
-    /// Parses `1` or `2`.
+    /// Parses `1`, `2` or `priority`.
     pub fn parse(text: &str) -> Result<Self> {
         match text.trim() {
             "1" => Ok(Algorithm::Greedy),
             "2" => Ok(Algorithm::MinOverlaps),
+            "priority" => Ok(Algorithm::Priority),
             other => Err(Error::invalid(
                 "algorithm (--algorithm)",
-                format!("unknown algorithm '{other}'; allowed: 1, 2"),
+                format!("unknown algorithm '{other}'; allowed: 1, 2, priority"),
             )),
         }
     }
@@ -46,6 +49,7 @@ impl Algorithm {
         match self {
             Algorithm::Greedy => "1",
             Algorithm::MinOverlaps => "2",
+            Algorithm::Priority => "priority",
         }
     }
 
@@ -55,6 +59,15 @@ impl Algorithm {
         match self {
             Algorithm::Greedy => 1.0,
             Algorithm::MinOverlaps => 1.0,
+            Algorithm::Priority => 1.0,
+        }
+    }
+
+    /// Default refill attempts per cell (0: no refill stage).
+    pub fn default_refill(self) -> u32 {
+        match self {
+            Algorithm::Greedy | Algorithm::MinOverlaps => 0,
+            Algorithm::Priority => 0,
         }
     }
 }
@@ -113,6 +126,7 @@ pub struct SceneInput {
     pub best_effort: Option<bool>,
     pub seed: Option<u64>,
     pub output: Option<PathBuf>,
+    pub refill: Option<i64>,
 }
 
 macro_rules! overlay {
@@ -166,7 +180,8 @@ impl SceneInput {
             target_fraction,
             best_effort,
             seed,
-            output
+            output,
+            refill
         )
     }
 }
@@ -195,6 +210,8 @@ pub struct Scene {
     pub best_effort: bool,
     pub seed: u64,
     pub output: PathBuf,
+    /// Refill attempts per owned cell after deletion (0: no refill).
+    pub refill: u32,
     pub options: RunOptions,
 }
 
@@ -407,6 +424,16 @@ impl Scene {
                 )
             })
             .transpose()?;
+        let refill = match input.refill {
+            None => algorithm.default_refill(),
+            Some(k) if (0..=1_000_000).contains(&k) => k as u32,
+            Some(k) => {
+                return Err(Error::invalid(
+                    "refill attempts (--refill)",
+                    format!("must be an integer in [0, 1000000], got {k}"),
+                ))
+            }
+        };
         let output = input.output.unwrap_or_else(|| PathBuf::from("packing.h5"));
         check_output(&output, options.force)?;
         Ok(Scene {
@@ -422,6 +449,7 @@ impl Scene {
             best_effort: input.best_effort.unwrap_or(false),
             seed: input.seed.unwrap_or(1),
             output,
+            refill,
             options,
         })
     }
@@ -469,7 +497,10 @@ impl Scene {
         if let Some(m) = self.min_overlaps {
             s += &format!("min_overlaps = {m}\n");
         }
-        s += &format!("overlap_threshold = {:?}\n", self.overlap_threshold);
+        s += &format!(
+            "overlap_threshold = {:?}\nrefill = {}\n",
+            self.overlap_threshold, self.refill
+        );
         if let Some(t) = self.target_fraction {
             s += &format!("target_fraction = {t:?}\n");
         }

@@ -3,7 +3,7 @@
 //! threshold. Equivalently: a particle is kept unless an earlier kept
 //! particle overlaps it (a greedy maximal independent set).
 
-use super::{state, Context};
+use super::{load, state, Context};
 
 /// Runs algorithm 1 over the held particles; `states` gets `DELETED` on every
 /// particle removed. Returns the halo exchange rounds used.
@@ -13,8 +13,8 @@ pub fn run(ctx: &Context, states: &mut [u8]) -> u64 {
         let mut waiting = false;
         let mut beaten = false;
         ctx.for_each_conflict(i, |j| {
-            if s[j] & state::DELETED == 0 && ctx.earlier(j, i) {
-                if s[j] & state::DECIDED != 0 {
+            if load(s, j) & state::DELETED == 0 && ctx.earlier(j, i) {
+                if load(s, j) & state::DECIDED != 0 {
                     beaten = true;
                     return false;
                 }

@@ -3,25 +3,21 @@
 //! of overlapping neighbours is at least m; counts fall as neighbours go, so
 //! a particle's count is taken when it is visited, after every earlier
 //! neighbour has been decided.
+//!
+//! Counts are counted once and then kept exact by decrementing the
+//! neighbours of every deleted particle (ghosts included), so a round costs
+//! work in proportion to its candidates and deletions, not to all particles.
 
-use super::{state, Context};
+use super::{load, state, Context};
 use crate::ghost;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// The figures of one round, for the trace.
 #[derive(Debug, Clone, Copy)]
 pub struct Round {
     pub threshold: u32,
     pub deleted: u64,
-}
-
-fn count_conflicts(ctx: &Context, states: &[u8], i: usize) -> u32 {
-    let mut n = 0;
-    ctx.for_each_conflict(i, |j| {
-        n += (states[j] & state::DELETED == 0) as u32;
-        true
-    });
-    n
 }
 
 /// Runs algorithm 2 from threshold `start` (None: the largest count present).
@@ -33,50 +29,52 @@ pub fn run(
     mut after_round: impl FnMut(Round, &[u8]),
 ) {
     let owned = ctx.particles.owned(ctx.plan);
-    // Upper bounds of the counts: they only fall, so a particle whose bound
-    // is below the threshold needs no recount.
-    let mut bound: Vec<u32> = vec![0; ctx.particles.len()];
-    bound[owned.clone()]
-        .par_iter_mut()
-        .enumerate()
-        .for_each(|(k, b)| {
-            let i = owned.start + k;
-            if states[i] & state::DELETED == 0 {
-                *b = count_conflicts(ctx, states, i);
+    let held = ctx.particles.len();
+    let count: Vec<AtomicU32> = (0..held).map(|_| AtomicU32::new(0)).collect();
+    {
+        let snapshot: &[u8] = states;
+        owned.clone().into_par_iter().for_each(|i| {
+            if snapshot[i] & state::DELETED == 0 {
+                let mut n = 0;
+                ctx.for_each_conflict(i, |j| {
+                    n += (snapshot[j] & state::DELETED == 0) as u32;
+                    true
+                });
+                count[i].store(n, Ordering::Relaxed);
             }
         });
-    let largest = ctx
-        .comm
-        .max_u64(bound.iter().copied().max().unwrap_or(0) as u64) as u32;
-    let mut m = start.unwrap_or(largest).min(largest);
-    while m >= 1 {
-        let snapshot: &[u8] = states;
-        let counts: Vec<(u32, u32)> = owned
+    }
+    let top_count = |states: &[u8]| {
+        let local = owned
             .clone()
             .into_par_iter()
-            .filter(|&i| snapshot[i] & state::DELETED == 0 && bound[i] >= m)
-            .map(|i| (i as u32, count_conflicts(ctx, snapshot, i)))
-            .collect();
-        let mut work = Vec::new();
-        for (i, n) in counts {
-            bound[i as usize] = n;
-            if n >= m {
-                states[i as usize] |= state::CANDIDATE;
-                work.push(i);
-            }
+            .filter(|&i| states[i] & state::DELETED == 0)
+            .map(|i| count[i].load(Ordering::Relaxed))
+            .max()
+            .unwrap_or(0);
+        ctx.comm.max_u64(local as u64) as u32
+    };
+    let mut m = start.unwrap_or(u32::MAX).min(top_count(states));
+    while m >= 1 {
+        let work = ctx.owned_where(|i| {
+            states[i] & state::DELETED == 0 && count[i].load(Ordering::Relaxed) >= m
+        });
+        for &i in &work {
+            states[i as usize] |= state::CANDIDATE;
         }
-        let before = work.len();
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.particles, states);
-        if ctx.comm.sum_u64(before as u64) > 0 {
-            ctx.decide(states, work.clone(), |i, s| {
+        let candidates = ctx.comm.sum_u64(work.len() as u64);
+        if candidates > 0 {
+            ctx.decide(states, work, |i, s| {
                 let mut present = 0;
                 let mut waiting = false;
                 ctx.for_each_conflict(i, |j| {
-                    if s[j] & state::DELETED != 0 {
+                    let sj = load(s, j);
+                    if sj & state::DELETED != 0 {
                         return true;
                     }
                     present += 1;
-                    if s[j] & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE
+                    if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE
                         && ctx.earlier(j, i)
                     {
                         waiting = true;
@@ -87,10 +85,27 @@ pub fn run(
                 (!waiting).then_some(present >= m)
             });
         }
-        let deleted = work
-            .iter()
-            .filter(|&&i| states[i as usize] & state::DELETED != 0)
-            .count() as u64;
+        // Every particle deleted this round, owned or ghost, lowers the
+        // counts of its owned neighbours still present.
+        let gone: Vec<usize> = (0..held)
+            .into_par_iter()
+            .filter(|&i| {
+                states[i] & (state::CANDIDATE | state::DELETED)
+                    == (state::CANDIDATE | state::DELETED)
+            })
+            .collect();
+        {
+            let snapshot: &[u8] = states;
+            gone.par_iter().for_each(|&i| {
+                ctx.for_each_conflict(i, |j| {
+                    if owned.contains(&j) && snapshot[j] & state::DELETED == 0 {
+                        count[j].fetch_sub(1, Ordering::Relaxed);
+                    }
+                    true
+                });
+            });
+        }
+        let deleted = gone.iter().filter(|&&i| owned.contains(&i)).count() as u64;
         for s in states.iter_mut() {
             *s &= !(state::CANDIDATE | state::DECIDED);
         }
@@ -101,14 +116,7 @@ pub fn run(
             },
             states,
         );
-        // Skip thresholds no particle can reach.
-        let top = owned
-            .clone()
-            .filter(|&i| states[i] & state::DELETED == 0)
-            .map(|i| bound[i])
-            .max()
-            .unwrap_or(0);
-        let top = ctx.comm.max_u64(top as u64) as u32;
-        m = (m - 1).min(top);
+        // Skip thresholds no particle reaches.
+        m = (m - 1).min(top_count(states));
     }
 }

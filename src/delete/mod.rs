@@ -2,11 +2,11 @@
 //!
 //! The seed's algorithms are sequential: visit particles in an order, decide
 //! each from the decisions already made. Here the order is an id-derived
-//! priority, and the sequential algorithm is run in synchronous sweeps: a
-//! particle is decided once every earlier neighbour it depends on is decided.
-//! Sweeps read a snapshot of the states, so the result equals the sequential
-//! one exactly, for any number of threads; between sweeps that make no more
-//! progress, ranks refresh their halo states.
+//! priority, and a particle is decided once every earlier neighbour it
+//! depends on is decided: the result equals the one-process sequential
+//! result exactly, for any number of ranks or threads. Each rank sweeps its
+//! undecided particles in memory order until a sweep decides nothing, then
+//! the ranks refresh their halo states and go on.
 //!
 //! * [`greedy`]: algorithm 1 (keep, delete what overlaps it, move on);
 //! * [`min_overlaps`]: algorithm 2 (delete the most overlapped first, rounds
@@ -15,14 +15,16 @@
 
 pub mod greedy;
 pub mod min_overlaps;
+pub mod priority;
 pub mod to_target;
 
 use crate::comm::Comm;
 use crate::ghost;
-use crate::particles::Particles;
+use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use crate::rng;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Bits of a particle's deletion state.
 pub mod state {
@@ -76,18 +78,34 @@ impl<'a> Context<'a> {
     /// Calls `f(j)` for every other held particle `j` that overlaps `i` by
     /// more than the threshold, in (cell, id) order; `f` returns false to stop.
     #[inline]
-    pub fn for_each_conflict(&self, i: usize, mut f: impl FnMut(usize) -> bool) {
+    pub fn for_each_conflict(&self, i: usize, f: impl FnMut(usize) -> bool) {
+        // One loop, monomorphised twice: a single radius needs no lookups.
+        match &self.particles.radius {
+            Radii::Uniform(r) => {
+                let reach = (2.0 - self.threshold) * r;
+                self.scan(i, |_| reach, f)
+            }
+            Radii::PerParticle(v) => {
+                let ri = v[i];
+                let t = self.threshold;
+                self.scan(i, |j| ri + v[j] - t * ri.min(v[j]), f)
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn scan(&self, i: usize, reach: impl Fn(usize) -> f64, mut f: impl FnMut(usize) -> bool) {
         let p = self.particles;
-        let (pi, ri) = (&p.position[i], p.r(i));
-        let nb = self.plan.neighbour_cells(self.cell_of[i] as usize);
-        for &c in nb.as_slice() {
-            for j in p.cell(c as usize) {
-                if j == i {
-                    continue;
-                }
-                let rj = p.r(j);
-                let reach = ri + rj - self.threshold * ri.min(rj);
-                if self.plan.grid.distance2(pi, &p.position[j]) < reach * reach && !f(j) {
+        let pi = p.position[i];
+        let nb = self.plan.neighbour_images(self.cell_of[i] as usize);
+        for (c, shift) in nb.as_slice() {
+            let base = [pi[0] - shift[0], pi[1] - shift[1], pi[2] - shift[2]];
+            for j in p.cell(*c as usize) {
+                let q = &p.position[j];
+                let d = [q[0] - base[0], q[1] - base[1], q[2] - base[2]];
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let r = reach(j);
+                if d2 < r * r && j != i && !f(j) {
                     return;
                 }
             }
@@ -112,27 +130,36 @@ impl<'a> Context<'a> {
         &self,
         states: &mut [u8],
         mut work: Vec<u32>,
-        rule: impl Fn(usize, &[u8]) -> Option<bool> + Sync,
+        rule: impl Fn(usize, &[AtomicU8]) -> Option<bool> + Sync,
     ) -> u64 {
         let mut rounds = 0;
         loop {
             rounds += 1;
             loop {
-                let snapshot: &[u8] = states;
-                let decisions: Vec<(u32, Option<bool>)> = work
-                    .par_iter()
-                    .map(|&i| (i, rule(i as usize, snapshot)))
-                    .collect();
-                let mut progressed = false;
-                for (i, d) in decisions {
-                    if let Some(delete) = d {
-                        states[i as usize] |=
-                            state::DECIDED | if delete { state::DELETED } else { 0 };
-                        progressed = true;
-                    }
-                }
+                let shared = as_atomic(states);
+                // Sweeps in memory order (cache-friendly), decisions written
+                // in place. A rule decides only from earlier neighbours that
+                // are already decided, and those never change again, so a
+                // state read too early only postpones a decision to the next
+                // sweep: the result is the sequential one whatever the
+                // thread timing.
+                let chunk = (work.len() / (4 * rayon::current_num_threads()).max(1)).max(1024);
+                let decided: usize = work
+                    .par_chunks(chunk)
+                    .map(|part| {
+                        let mut n = 0;
+                        for &i in part {
+                            if let Some(delete) = rule(i as usize, shared) {
+                                let bits = state::DECIDED | if delete { state::DELETED } else { 0 };
+                                shared[i as usize].fetch_or(bits, Ordering::Relaxed);
+                                n += 1;
+                            }
+                        }
+                        n
+                    })
+                    .sum();
                 work.retain(|&i| states[i as usize] & state::DECIDED == 0);
-                if !progressed || work.is_empty() {
+                if decided == 0 || work.is_empty() {
                     break;
                 }
             }
@@ -142,6 +169,19 @@ impl<'a> Context<'a> {
             }
         }
     }
+}
+
+/// The states as atomics, for in-place parallel sweeps.
+fn as_atomic(states: &mut [u8]) -> &[AtomicU8] {
+    // SAFETY: AtomicU8 has the size, alignment and bit validity of u8, and
+    // the exclusive borrow guarantees no non-atomic access meanwhile.
+    unsafe { &*(states as *mut [u8] as *const [AtomicU8]) }
+}
+
+/// Reads one state during a sweep.
+#[inline]
+pub fn load(states: &[AtomicU8], i: usize) -> u8 {
+    states[i].load(Ordering::Relaxed)
 }
 
 #[cfg(test)]

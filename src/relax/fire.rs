@@ -1,0 +1,246 @@
+//! FIRE 2.0 (Guénolé et al., Comput. Mater. Sci. 175, 109584, 2020) with a
+//! semi-implicit Euler step, a per-particle step cap, and walls as
+//! projections.
+//!
+//! FIRE steers by three global sums: the power `P = F . v` and the norms
+//! `|F|`, `|v|` (mass-weighted, see [`mass`]). Float sums over ranks would
+//! depend on the split, so each particle's term is turned into a fixed-point
+//! integer relative to the global maximum term (an exact `max`), and the
+//! integers are summed (exactly). Every rank then sees the same bits.
+
+use super::{Geometry, Work};
+use crate::comm::Comm;
+use crate::particles::Particles;
+use crate::plan::Plan;
+use rayon::prelude::*;
+
+/// Initial time step (units: the energy's stiffness is 1 per contact).
+const DT_START: f64 = 0.1;
+/// Largest time step.
+const DT_MAX: f64 = 0.5;
+/// Smallest time step.
+const DT_MIN: f64 = 0.002;
+/// Steps of positive power before the time step may grow.
+const N_DELAY: u64 = 20;
+const F_INC: f64 = 1.1;
+const F_DEC: f64 = 0.5;
+const ALPHA_START: f64 = 0.25;
+const F_ALPHA: f64 = 0.99;
+
+/// The inertia of a particle of radius `r` (the smallest have 1). A large
+/// sphere among small ones has many contacts; a mass growing like the
+/// surface keeps its frequency near the small ones', so one time step
+/// suits all.
+#[inline]
+pub(super) fn mass(r: f64, r_min: f64) -> f64 {
+    let s = r / r_min;
+    s * s
+}
+
+/// The integrator's global state (the same on every rank).
+#[derive(Debug, Clone)]
+pub(super) struct Fire {
+    pub dt: f64,
+    alpha: f64,
+    /// Consecutive steps with positive power.
+    n_positive: u64,
+    /// Steps taken.
+    steps: u64,
+    /// Bits per particle term in the fixed-point sums.
+    one: f64,
+}
+
+/// Global mass-weighted sums of one step.
+#[derive(Debug, Clone, Copy)]
+struct Sums {
+    /// `sum F . v`.
+    power: f64,
+    /// `sum |F|^2 / m`.
+    force2: f64,
+    /// `sum m |v|^2`.
+    vel2: f64,
+}
+
+impl Fire {
+    /// A fresh integrator for `n_global` particles.
+    pub fn new(n_global: u64) -> Self {
+        // Each term gets at most 2^k, so a sum of n terms stays below 2^62
+        // and two sums pack into one u128 without carries.
+        let bits = 64 - n_global.max(1).leading_zeros();
+        let k = 62 - bits as i32;
+        Fire {
+            dt: DT_START,
+            alpha: ALPHA_START,
+            n_positive: 0,
+            steps: 0,
+            one: 2f64.powi(k),
+        }
+    }
+
+    /// Exact global sums of the owned particles' terms.
+    fn sums(&self, comm: &dyn Comm, particles: &Particles, work: &Work, geo: &Geometry) -> Sums {
+        let o = work.owned.start;
+        let term = |k: usize| {
+            let m = mass(particles.r(o + k), geo.r_min);
+            let (f, v) = (work.force[k], work.vel[k]);
+            let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
+            let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+            (f[0] * v[0] + f[1] * v[1] + f[2] * v[2], f2 / m, m * v2)
+        };
+        let n = work.vel.len();
+        let (fmax, vmax) = (0..n)
+            .into_par_iter()
+            .with_min_len(1024)
+            .map(|k| {
+                let t = term(k);
+                (t.1, t.2)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+        let (fmax, vmax) = (comm.max_f64(fmax), comm.max_f64(vmax));
+        let pmax = (fmax * vmax).sqrt();
+        let one = self.one;
+        let fixed = |x: f64, scale: f64| -> u64 {
+            if scale > 0.0 {
+                ((x / scale).min(1.0) * one) as u64
+            } else {
+                0
+            }
+        };
+        let (pos, neg, f2, v2) = (0..n)
+            .into_par_iter()
+            .with_min_len(1024)
+            .map(|k| {
+                let (p, f2, v2) = term(k);
+                let (pos, neg) = if p >= 0.0 {
+                    (fixed(p, pmax), 0)
+                } else {
+                    (0, fixed(-p, pmax))
+                };
+                (pos, neg, fixed(f2, fmax), fixed(v2, vmax))
+            })
+            .reduce(
+                || (0, 0, 0, 0),
+                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
+            );
+        let pack = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
+        let p = comm.sum_u128(pack(pos, neg));
+        let n2 = comm.sum_u128(pack(f2, v2));
+        let split = |x: u128| ((x >> 64) as u64, x as u64);
+        let (pos, neg) = split(p);
+        let (f2, v2) = split(n2);
+        Sums {
+            power: (pos as i128 - neg as i128) as f64 / one * pmax,
+            force2: f2 as f64 / one * fmax,
+            vel2: v2 as f64 / one * vmax,
+        }
+    }
+
+    /// One FIRE step of the owned particles from the forces in `work.force`.
+    /// Returns how many owned particles moved.
+    pub fn step(
+        &mut self,
+        plan: &Plan,
+        comm: &dyn Comm,
+        particles: &Particles,
+        work: &mut Work,
+        geo: &Geometry,
+    ) -> u64 {
+        let mut s = self.sums(comm, particles, work, geo);
+        let back = s.power <= 0.0;
+        if !back {
+            self.n_positive += 1;
+            if self.n_positive > N_DELAY {
+                self.dt = (self.dt * F_INC).min(DT_MAX);
+                self.alpha *= F_ALPHA;
+            }
+        } else {
+            self.n_positive = 0;
+            if self.steps >= N_DELAY {
+                self.dt = (self.dt * F_DEC).max(DT_MIN);
+                self.alpha = ALPHA_START;
+            }
+            s.power = 0.0;
+            s.vel2 = 0.0;
+        }
+        self.steps += 1;
+        let dt = self.dt;
+        // |v| after the kick, from the sums: m|v + dt F/m|^2 summed.
+        let vel2 = s.vel2 + 2.0 * dt * s.power + dt * dt * s.force2;
+        let mix = if s.force2 > 0.0 {
+            self.alpha * (vel2.max(0.0) / s.force2).sqrt()
+        } else {
+            0.0
+        };
+        let keep = 1.0 - self.alpha;
+        let grid = &plan.grid;
+        let hi: [f64; 3] = [0, 1, 2].map(|a| grid.lo[a] + grid.len[a]);
+        let o = work.owned.start;
+        let owned = work.owned.clone();
+        let (r_min, step) = (geo.r_min, geo.step);
+        work.pos[owned]
+            .par_iter_mut()
+            .zip(work.vel.par_iter_mut())
+            .zip(work.force.par_iter())
+            .enumerate()
+            .with_min_len(1024)
+            .map(|(k, ((x, v), f))| {
+                let r = particles.r(o + k);
+                let inv_m = 1.0 / mass(r, r_min);
+                let start = *x;
+                let mut p = *x;
+                if back {
+                    for a in 0..3 {
+                        p[a] -= 0.5 * dt * v[a];
+                    }
+                    *v = [0.0; 3];
+                }
+                for a in 0..3 {
+                    let vk = v[a] + dt * f[a] * inv_m;
+                    v[a] = keep * vk + mix * f[a] * inv_m;
+                }
+                let mut d = [dt * v[0], dt * v[1], dt * v[2]];
+                let len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let cap = step * r;
+                if len2 > cap * cap {
+                    let s = cap / len2.sqrt();
+                    for a in 0..3 {
+                        d[a] *= s;
+                        v[a] *= s;
+                    }
+                }
+                for a in 0..3 {
+                    p[a] += d[a];
+                    if grid.periodic[a] {
+                        p[a] = wrap(p[a], grid.lo[a], grid.len[a], hi[a]);
+                    } else {
+                        let (lo_a, hi_a) = (grid.lo[a] + r, hi[a] - r);
+                        if p[a] < lo_a || p[a] > hi_a {
+                            p[a] = p[a].max(lo_a).min(hi_a);
+                            v[a] = 0.0;
+                        }
+                    }
+                }
+                *x = p;
+                (p != start) as u64
+            })
+            .sum()
+    }
+}
+
+/// `x` moved into `[lo, hi)` on a periodic axis of length `len`.
+#[inline]
+pub(super) fn wrap(x: f64, lo: f64, len: f64, hi: f64) -> f64 {
+    let mut y = x;
+    if y >= hi {
+        y -= len;
+    } else if y < lo {
+        y += len;
+    }
+    if y >= hi || y < lo {
+        y = lo + (y - lo).rem_euclid(len);
+        if y >= hi {
+            y = lo;
+        }
+    }
+    y
+}

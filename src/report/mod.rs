@@ -1,0 +1,767 @@
+//! `packgen report FILE.h5`: a text summary of a finished packing file and
+//! three SVG plots next to it (or in `--out-dir`):
+//!
+//! - `<stem>.overlap.svg`: largest overlap (log scale) against wall time, one
+//!   line per stage that recorded any overlap;
+//! - `<stem>.fraction.svg`: packing fraction against wall time, one line per
+//!   stage (time is cumulative over the stages, in run order);
+//! - `<stem>.profile.svg`: the solid fraction of slabs across the box along
+//!   x, y and z, which shows the layering at walls.
+
+mod profile;
+mod svg;
+
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use hdf5::types::VarLenUnicode;
+
+use crate::error::{Error, Result};
+use crate::write::{read_packing, PackingFile};
+pub use profile::{slab_profile, sphere_slice_volume};
+use svg::{Plot, Series};
+
+/// Slabs per axis of the profile.
+pub const PROFILE_SLABS: usize = 50;
+/// Rows printed per stage table (evenly spaced), plus the last row.
+pub const TABLE_ROWS: usize = 30;
+
+/// What `packgen report` is asked to do.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReportOptions {
+    /// The packing file (HDF5, as `packgen` writes it).
+    pub file: PathBuf,
+    /// Where the plots go (created if missing); by default the file's directory.
+    pub out_dir: Option<PathBuf>,
+}
+
+/// Reads `options.file`, writes the plots and returns the text report (what
+/// `packgen report` prints). A file that is missing or not a packgen file is
+/// an [`Error::Output`] on the file; an unusable output directory an
+/// [`Error::Output`] on the directory; a failed plot write an [`Error::Write`].
+pub fn report(options: &ReportOptions) -> Result<String> {
+    let path = &options.file;
+    let file = read_packing(path)?;
+    let bad = |message: String| Error::Output {
+        path: path.clone(),
+        message: format!("not a usable packing file: {message}"),
+    };
+    if file
+        .box_lo
+        .iter()
+        .zip(&file.box_hi)
+        .any(|(l, h)| !(l.is_finite() && h.is_finite() && h > l))
+    {
+        return Err(bad(format!(
+            "degenerate box {:?} .. {:?}",
+            file.box_lo, file.box_hi
+        )));
+    }
+    let extra = read_extras(path).map_err(bad)?;
+    let stages = stage_times(&file, &extra);
+
+    let dir = match &options.out_dir {
+        Some(d) => d.clone(),
+        None => match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        },
+    };
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Output {
+        path: dir.clone(),
+        message: format!("cannot create the report directory: {e}"),
+    })?;
+    let stem = path
+        .file_stem()
+        .map_or("packing".into(), |s| s.to_string_lossy().into_owned());
+
+    let periodic = file.periodic.map(|p| p != 0);
+    let profile = slab_profile(
+        &file.position,
+        &file.radius,
+        file.box_lo,
+        file.box_hi,
+        periodic,
+        PROFILE_SLABS,
+    );
+
+    let mut out = String::new();
+    summary(&mut out, path, &file, &extra, &stages);
+    for ((name, rows), stage) in file.diagnostics.iter().zip(&stages) {
+        stage_table(&mut out, name, rows, stage.seconds);
+    }
+    profile_table(&mut out, &file, &profile);
+
+    let plots = [
+        ("overlap", overlap_plot(&file, &stages)),
+        ("fraction", fraction_plot(&file, &stages)),
+        ("profile", profile_plot(&file, &profile)),
+    ];
+    let _ = writeln!(out, "\nplots");
+    for (kind, plot) in plots {
+        let target = dir.join(format!("{stem}.{kind}.svg"));
+        std::fs::write(&target, svg::render(&plot)).map_err(|e| Error::Write {
+            path: target.clone(),
+            message: e.to_string(),
+        })?;
+        let _ = writeln!(out, "  {kind:<9} {}", target.display());
+    }
+    Ok(out)
+}
+
+/// Root attributes that [`PackingFile`] does not carry; each optional.
+#[derive(Debug, Default)]
+struct Extras {
+    n_particles: Option<u64>,
+    max_overlap: Option<f64>,
+    overlapping_pairs: Option<u64>,
+    stages_run: Option<String>,
+    version: Option<String>,
+    /// `time_<stage>` attributes, by stage name.
+    times: Vec<(String, f64)>,
+}
+
+fn read_extras(path: &Path) -> std::result::Result<Extras, String> {
+    let file = hdf5::File::open(path).map_err(|e| e.to_string())?;
+    let names = file.attr_names().map_err(|e| e.to_string())?;
+    let has = |n: &str| names.iter().any(|a| a == n);
+    let f64_of = |n: &str| {
+        has(n)
+            .then(|| file.attr(n).and_then(|a| a.read_scalar::<f64>()).ok())
+            .flatten()
+    };
+    let u64_of = |n: &str| {
+        has(n)
+            .then(|| file.attr(n).and_then(|a| a.read_scalar::<u64>()).ok())
+            .flatten()
+    };
+    let str_of = |n: &str| {
+        has(n)
+            .then(|| {
+                file.attr(n)
+                    .and_then(|a| a.read_scalar::<VarLenUnicode>())
+                    .ok()
+            })
+            .flatten()
+            .map(|s| s.as_str().to_owned())
+    };
+    let times = names
+        .iter()
+        .filter_map(|n| Some((n.strip_prefix("time_")?.to_owned(), f64_of(n)?)))
+        .collect();
+    Ok(Extras {
+        n_particles: u64_of("n_particles"),
+        max_overlap: f64_of("max_overlap"),
+        overlapping_pairs: u64_of("overlapping_pairs"),
+        stages_run: str_of("stages_run"),
+        version: str_of("packgen_version"),
+        times,
+    })
+}
+
+/// Wall time of one stage and when it started within the run.
+#[derive(Debug, Clone, Copy)]
+struct StageTime {
+    /// Seconds from the run's first stage start to this stage's start.
+    start: f64,
+    /// The stage's wall time: its `time_<stage>` attribute, else its last row.
+    seconds: f64,
+}
+
+fn stage_times(file: &PackingFile, extra: &Extras) -> Vec<StageTime> {
+    let mut start = 0.0;
+    file.diagnostics
+        .iter()
+        .map(|(name, rows)| {
+            let recorded = extra.times.iter().find(|(n, _)| n == name).map(|t| t.1);
+            let last = rows.last().map_or(0.0, |r| r[0]);
+            let seconds = recorded
+                .filter(|s| s.is_finite() && *s >= 0.0)
+                .unwrap_or(if last.is_finite() { last } else { 0.0 });
+            let t = StageTime { start, seconds };
+            start += seconds;
+            t
+        })
+        .collect()
+}
+
+/// `n thing` or `n things`.
+fn plural(n: usize, thing: &str) -> String {
+    if n == 1 {
+        format!("1 {thing}")
+    } else {
+        format!("{n} {thing}s")
+    }
+}
+
+/// A small positive number in scientific notation, and 0 as `0`.
+fn sci(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+fn axes_text(periodic: [u8; 3]) -> String {
+    let axes: Vec<&str> = ["x", "y", "z"]
+        .into_iter()
+        .zip(periodic)
+        .filter(|(_, p)| *p != 0)
+        .map(|(a, _)| a)
+        .collect();
+    if axes.is_empty() {
+        "none (walls on every axis)".into()
+    } else {
+        axes.join(", ")
+    }
+}
+
+fn summary(out: &mut String, path: &Path, f: &PackingFile, x: &Extras, stages: &[StageTime]) {
+    let len: Vec<f64> = (0..3).map(|a| f.box_hi[a] - f.box_lo[a]).collect();
+    let _ = writeln!(out, "packing file       {}", path.display());
+    if let Some(v) = &x.version {
+        let _ = writeln!(out, "written by         packgen {v}");
+    }
+    let _ = writeln!(out, "particles          {}", f.radius.len());
+    if let Some(n) = x.n_particles.filter(|&n| n != f.radius.len() as u64) {
+        let _ = writeln!(out, "  (attribute n_particles says {n})");
+    }
+    let _ = writeln!(out, "packing fraction   {:.6}", f.packing_fraction);
+    if let Some(t) = f.target_fraction {
+        let _ = writeln!(out, "target fraction    {t}");
+    }
+    if !f.radius.is_empty() {
+        let (lo, hi) = f
+            .radius
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| {
+                (a.min(r), b.max(r))
+            });
+        let mean = f.radius.iter().sum::<f64>() / f.radius.len() as f64;
+        if lo == hi {
+            let _ = writeln!(out, "radius             {lo}");
+        } else {
+            let _ = writeln!(
+                out,
+                "radius             {lo:.6} .. {hi:.6} (mean {mean:.6})"
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "box                [{}, {}, {}] .. [{}, {}, {}] (size {} x {} x {})",
+        f.box_lo[0],
+        f.box_lo[1],
+        f.box_lo[2],
+        f.box_hi[0],
+        f.box_hi[1],
+        f.box_hi[2],
+        len[0],
+        len[1],
+        len[2]
+    );
+    let _ = writeln!(out, "periodic axes      {}", axes_text(f.periodic));
+    let _ = writeln!(out, "algorithm          {}", f.algorithm);
+    let _ = writeln!(out, "seed               {}", f.seed);
+    let _ = writeln!(out, "ranks              {}", f.n_ranks);
+    if let Some(m) = x.max_overlap {
+        let _ = writeln!(out, "max overlap        {} (of the smaller radius)", sci(m));
+    }
+    if let Some(p) = x.overlapping_pairs {
+        let _ = writeln!(out, "overlapping pairs  {p}");
+    }
+    if let Some(s) = &x.stages_run {
+        let _ = writeln!(out, "stages run         {s}");
+    }
+    if !stages.is_empty() {
+        let _ = writeln!(out, "stage times");
+        for ((name, rows), t) in f.diagnostics.iter().zip(stages) {
+            let _ = writeln!(
+                out,
+                "  {name:<16} {:>10.4} s  ({})",
+                t.seconds,
+                plural(rows.len(), "row")
+            );
+        }
+        let total: f64 = stages.iter().map(|t| t.seconds).sum();
+        let _ = writeln!(out, "  {:<16} {total:>10.4} s", "total");
+    }
+}
+
+/// Row indices to print: all of them, or [`TABLE_ROWS`] evenly spaced plus the last.
+fn sampled_rows(n: usize) -> Vec<usize> {
+    if n <= TABLE_ROWS + 1 {
+        return (0..n).collect();
+    }
+    let mut v: Vec<usize> = (0..TABLE_ROWS).map(|j| j * (n - 1) / TABLE_ROWS).collect();
+    v.push(n - 1);
+    v.dedup();
+    v
+}
+
+fn stage_table(out: &mut String, name: &str, rows: &[[f64; 6]], seconds: f64) {
+    let shown = sampled_rows(rows.len());
+    let _ = write!(
+        out,
+        "\nstage {name}: {}, {seconds:.4} s",
+        plural(rows.len(), "row")
+    );
+    if rows.is_empty() {
+        let _ = writeln!(out);
+        return;
+    }
+    if shown.len() < rows.len() {
+        let _ = write!(
+            out,
+            " (showing {} evenly spaced rows and the last)",
+            shown.len() - 1
+        );
+    }
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "  {:>10} {:>12} {:>9} {:>13} {:>11} {:>10}",
+        "elapsed_s", "particles", "fraction", "overlap_pairs", "max_overlap", "changed"
+    );
+    let count = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.0}")
+        } else {
+            format!("{v}")
+        }
+    };
+    for &i in &shown {
+        let r = rows[i];
+        let _ = writeln!(
+            out,
+            "  {:>10.4} {:>12} {:>9.6} {:>13} {:>11} {:>10}",
+            r[0],
+            count(r[1]),
+            r[2],
+            count(r[3]),
+            sci(r[4]),
+            count(r[5])
+        );
+    }
+}
+
+fn profile_table(out: &mut String, f: &PackingFile, profile: &[Vec<f64>; 3]) {
+    let _ = writeln!(
+        out,
+        "\nslab profile ({PROFILE_SLABS} slabs per axis; solid fraction of each slab)"
+    );
+    let _ = writeln!(
+        out,
+        "  {:<4} {:<8} {:>10} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "axis", "faces", "slab", "mean", "min", "max", "first", "last"
+    );
+    for (a, v) in profile.iter().enumerate() {
+        let width = (f.box_hi[a] - f.box_lo[a]) / PROFILE_SLABS as f64;
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let min = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let faces = if f.periodic[a] != 0 {
+            "periodic"
+        } else {
+            "walls"
+        };
+        let _ = writeln!(
+            out,
+            "  {:<4} {faces:<8} {width:>10.4} {mean:>9.6} {min:>9.6} {max:>9.6} {:>9.6} {:>9.6}",
+            ["x", "y", "z"][a],
+            v[0],
+            v[v.len() - 1]
+        );
+    }
+}
+
+/// Starts of the stages with rows as marks on a time axis (none for a single stage).
+fn stage_marks(f: &PackingFile, stages: &[StageTime]) -> Vec<(f64, String)> {
+    let marks: Vec<(f64, String)> = f
+        .diagnostics
+        .iter()
+        .zip(stages)
+        .filter(|((_, rows), _)| !rows.is_empty())
+        .map(|((n, _), t)| (t.start, n.clone()))
+        .collect();
+    if marks.len() < 2 {
+        return Vec::new();
+    }
+    marks
+}
+
+/// One series per stage of column `col` against cumulative time, for stages `keep` accepts.
+fn time_series(
+    f: &PackingFile,
+    stages: &[StageTime],
+    col: usize,
+    keep: impl Fn(&[[f64; 6]]) -> bool,
+) -> Vec<Series> {
+    f.diagnostics
+        .iter()
+        .zip(stages)
+        .filter(|((_, rows), _)| keep(rows))
+        .map(|((name, rows), t)| Series {
+            label: name.clone(),
+            points: rows.iter().map(|r| [t.start + r[0], r[col]]).collect(),
+            ..Default::default()
+        })
+        .collect()
+}
+
+fn total_time(stages: &[StageTime]) -> f64 {
+    stages.last().map_or(0.0, |t| t.start + t.seconds)
+}
+
+/// The time axis: the whole run and a little room after its end.
+fn time_range(stages: &[StageTime]) -> Option<(f64, f64)> {
+    Some((0.0, 1.02 * total_time(stages)))
+}
+
+fn overlap_plot(f: &PackingFile, stages: &[StageTime]) -> Plot {
+    let overlapping = |rows: &[[f64; 6]]| rows.iter().any(|r| r[4].is_finite() && r[4] > 0.0);
+    Plot {
+        title: "Largest overlap against wall time".into(),
+        x_label: "wall time since the first stage started [s]".into(),
+        y_label: "max overlap / smaller radius".into(),
+        log_y: true,
+        x_range: time_range(stages),
+        series: time_series(f, stages, 4, overlapping),
+        marks: stage_marks(f, stages),
+        empty_note: "no stage recorded a non-zero overlap".into(),
+    }
+}
+
+fn fraction_plot(f: &PackingFile, stages: &[StageTime]) -> Plot {
+    let mut series = time_series(f, stages, 2, |rows| !rows.is_empty());
+    if let Some(t) = f.target_fraction {
+        let end = total_time(stages);
+        series.push(Series {
+            label: format!("target {t}"),
+            points: vec![[0.0, t], [end, t]],
+            dashed: true,
+            color: Some("#555555"),
+        });
+    }
+    Plot {
+        title: "Packing fraction against wall time".into(),
+        x_label: "wall time since the first stage started [s]".into(),
+        y_label: "packing fraction".into(),
+        x_range: time_range(stages),
+        series,
+        marks: stage_marks(f, stages),
+        empty_note: "no stage recorded any rows".into(),
+        ..Default::default()
+    }
+}
+
+fn profile_plot(f: &PackingFile, profile: &[Vec<f64>; 3]) -> Plot {
+    let mut series: Vec<Series> = profile
+        .iter()
+        .enumerate()
+        .map(|(a, v)| {
+            let width = (f.box_hi[a] - f.box_lo[a]) / v.len() as f64;
+            let faces = if f.periodic[a] != 0 {
+                "periodic"
+            } else {
+                "walls"
+            };
+            Series {
+                label: format!("{} ({faces})", ["x", "y", "z"][a]),
+                points: v
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &y)| [(k as f64 + 0.5) * width, y])
+                    .collect(),
+                ..Default::default()
+            }
+        })
+        .collect();
+    let longest = (0..3)
+        .map(|a| f.box_hi[a] - f.box_lo[a])
+        .fold(0.0, f64::max);
+    series.push(Series {
+        label: format!("whole box {:.4}", f.packing_fraction),
+        points: vec![[0.0, f.packing_fraction], [longest, f.packing_fraction]],
+        dashed: true,
+        color: Some("#555555"),
+    });
+    Plot {
+        title: format!("Solid fraction of {PROFILE_SLABS} slabs along each axis"),
+        x_label: "distance from the lower box face (slab centre)".into(),
+        y_label: "slab solid fraction".into(),
+        x_range: Some((0.0, longest)),
+        series,
+        ..Default::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::Local;
+    use crate::trace::{RunTrace, StageTrace, TraceRow};
+    use crate::write::{write_packing, FileAttributes, LocalParticles, RadiusColumn};
+    use std::f64::consts::PI;
+
+    fn attrs(n: u64, fraction: f64) -> FileAttributes {
+        FileAttributes {
+            box_lo: [0.0, 0.0, 0.0],
+            box_hi: [4.0, 4.0, 4.0],
+            periodic: [1, 0, 0],
+            seed: 7,
+            algorithm: "alg2".into(),
+            packing_fraction: fraction,
+            target_fraction: None,
+            n_particles: n,
+            n_ranks: 1,
+            packgen_version: "0.1.0".into(),
+            scene: "[box]\n".into(),
+            max_overlap: 0.0,
+            overlapping_pairs: 0,
+            stages_run: "insert,delete,relax".into(),
+        }
+    }
+
+    /// A run of plausible shape: insert, delete (overlaps fall), relax
+    /// (2000 iterations, overlap decays exponentially), refill (no
+    /// overlaps), and a stage without rows.
+    fn trace() -> RunTrace {
+        let row = |t: f64, n: u64, phi: f64, pairs: u64, overlap: f64| TraceRow {
+            elapsed: t,
+            particles: n,
+            packing_fraction: phi,
+            overlapping_pairs: pairs,
+            max_overlap: overlap,
+            changed: pairs / 3,
+        };
+        let relax = |i: u64| {
+            let x = i as f64;
+            row(
+                0.01 * x,
+                110,
+                0.55 + 0.05 * (1.0 - (-x / 400.0).exp()),
+                2000 / (i + 1),
+                0.05 * (-x / 150.0).exp(),
+            )
+        };
+        let stage = |name: &str, seconds: f64, rows: Vec<TraceRow>| StageTrace {
+            name: name.into(),
+            seconds,
+            rows,
+        };
+        RunTrace {
+            stages: vec![
+                stage("insert", 0.25, vec![row(0.25, 200, 0.9, 900, 0.9)]),
+                stage(
+                    "delete",
+                    0.5,
+                    (0..10)
+                        .map(|i| {
+                            row(
+                                0.05 * (i + 1) as f64,
+                                200 - 9 * i,
+                                0.9 - 0.035 * i as f64,
+                                900 / (i + 1) / (i + 1),
+                                0.9 * 0.7f64.powi(i as i32),
+                            )
+                        })
+                        .collect(),
+                ),
+                stage("relax", 20.0, (0..2000).map(relax).collect()),
+                stage(
+                    "refill",
+                    0.125,
+                    (0..3)
+                        .map(|i| {
+                            row(
+                                0.04 * (i + 1) as f64,
+                                111 + i,
+                                0.6 + 0.001 * i as f64,
+                                0,
+                                0.0,
+                            )
+                        })
+                        .collect(),
+                ),
+                stage("empty", 0.0, vec![]),
+            ],
+        }
+    }
+
+    fn write_one_sphere(path: &Path) -> f64 {
+        let r = 1.0;
+        let fraction = 4.0 / 3.0 * PI / 64.0;
+        let p = LocalParticles {
+            position: &[[2.0, 2.0, 2.0]],
+            radius: RadiusColumn::Uniform(r),
+            id: &[0],
+        };
+        write_packing(path, &Local, &p, &attrs(1, fraction), &trace()).unwrap();
+        fraction
+    }
+
+    #[test]
+    fn report_prints_stages_and_writes_plots() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pack.h5");
+        write_one_sphere(&path);
+        let text = report(&ReportOptions {
+            file: path.clone(),
+            out_dir: None,
+        })
+        .unwrap();
+        for needle in [
+            "particles          1",
+            "periodic axes      x",
+            "algorithm          alg2",
+            "stages run         insert,delete,relax",
+            "stage insert: 1 row,",
+            "stage delete: 10 rows",
+            "stage relax: 2000 rows, 20.0000 s (showing 30 evenly spaced rows and the last)",
+            "stage refill: 3 rows, 0.1250 s",
+            "stage empty: 0 rows",
+            "pack.overlap.svg",
+            "pack.fraction.svg",
+            "pack.profile.svg",
+        ] {
+            assert!(text.contains(needle), "missing {needle:?} in\n{text}");
+        }
+        // The relax table: 31 data rows, the last one row 1999.
+        let relax = text
+            .split("stage relax")
+            .nth(1)
+            .unwrap()
+            .split("\n\n")
+            .next()
+            .unwrap();
+        assert_eq!(relax.lines().count(), 1 + 1 + 31);
+        assert!(relax
+            .lines()
+            .last()
+            .unwrap()
+            .trim_start()
+            .starts_with("19.99"));
+        for kind in ["overlap", "fraction", "profile"] {
+            let svg = std::fs::read_to_string(dir.path().join(format!("pack.{kind}.svg"))).unwrap();
+            assert!(
+                svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+                "{kind}"
+            );
+            assert!(svg.contains("<polyline") || svg.contains("<path"), "{kind}");
+            assert_eq!(svg.matches('<').count(), svg.matches('>').count(), "{kind}");
+        }
+        // Only stages with a non-zero overlap are drawn on the overlap plot.
+        let overlap = std::fs::read_to_string(dir.path().join("pack.overlap.svg")).unwrap();
+        let legend = |name: &str| format!("class=\"legend\">{name}<");
+        assert!(overlap.contains(&legend("relax")) && overlap.contains(&legend("delete")));
+        assert!(!overlap.contains(&legend("refill")));
+        let fraction = std::fs::read_to_string(dir.path().join("pack.fraction.svg")).unwrap();
+        assert!(fraction.contains(&legend("refill")));
+    }
+
+    #[test]
+    fn out_dir_is_created_and_used() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.h5");
+        write_one_sphere(&path);
+        let out = dir.path().join("plots/deeper");
+        let text = report(&ReportOptions {
+            file: path,
+            out_dir: Some(out.clone()),
+        })
+        .unwrap();
+        assert!(out.join("p.profile.svg").exists());
+        assert!(text.contains(&out.join("p.overlap.svg").display().to_string()));
+        assert!(!dir.path().join("p.profile.svg").exists());
+    }
+
+    #[test]
+    fn one_centred_sphere_has_the_exact_profile() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("one.h5");
+        let fraction = write_one_sphere(&path);
+        let f = read_packing(&path).unwrap();
+        let p = slab_profile(
+            &f.position,
+            &f.radius,
+            f.box_lo,
+            f.box_hi,
+            [true, false, false],
+            PROFILE_SLABS,
+        );
+        let width = 4.0 / PROFILE_SLABS as f64;
+        for v in &p {
+            let mean = v.iter().sum::<f64>() / PROFILE_SLABS as f64;
+            assert!((mean - fraction).abs() < 1e-12);
+            // Slab 20 spans [1.6, 1.68]: offsets a = -0.4 .. b = -0.32 from the
+            // centre; pi * (r^2 (b - a) - (b^3 - a^3) / 3) with r = 1.
+            let (a, b) = (-0.4f64, -0.32f64);
+            let want = PI * ((b - a) - (b.powi(3) - a.powi(3)) / 3.0) / (width * 16.0);
+            assert!((v[20] - want).abs() < 1e-12, "{} vs {want}", v[20]);
+            assert_eq!(v[0], 0.0);
+            assert!((v[24] - v[25]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn bad_files_are_clear_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("missing.h5");
+        let err = report(&ReportOptions {
+            file: missing.clone(),
+            out_dir: None,
+        })
+        .unwrap_err();
+        assert!(
+            matches!(&err, Error::Output { path, .. } if path == &missing),
+            "{err}"
+        );
+        let junk = dir.path().join("junk.h5");
+        std::fs::write(&junk, b"not hdf5 at all").unwrap();
+        let err = report(&ReportOptions {
+            file: junk,
+            out_dir: None,
+        })
+        .unwrap_err();
+        assert!(matches!(err, Error::Output { .. }), "{err}");
+        // HDF5, but not a packing.
+        let other = dir.path().join("other.h5");
+        hdf5::File::create(&other)
+            .unwrap()
+            .create_group("x")
+            .unwrap();
+        let err = report(&ReportOptions {
+            file: other,
+            out_dir: None,
+        })
+        .unwrap_err();
+        assert!(
+            err.to_string().contains("not a readable packing file"),
+            "{err}"
+        );
+        // An output directory that is a file.
+        let good = dir.path().join("good.h5");
+        write_one_sphere(&good);
+        let err = report(&ReportOptions {
+            file: good,
+            out_dir: Some(junk_path(&dir)),
+        })
+        .unwrap_err();
+        assert!(matches!(err, Error::Output { .. }), "{err}");
+    }
+
+    fn junk_path(dir: &tempfile::TempDir) -> PathBuf {
+        dir.path().join("junk.h5")
+    }
+
+    #[test]
+    fn sampled_rows_are_even_and_end_with_the_last() {
+        assert_eq!(sampled_rows(5), vec![0, 1, 2, 3, 4]);
+        assert_eq!(sampled_rows(31).len(), 31);
+        let v = sampled_rows(1000);
+        assert_eq!(v.len(), 31);
+        assert_eq!((v[0], v[1], v[29], v[30]), (0, 33, 965, 999));
+    }
+}
