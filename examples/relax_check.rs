@@ -66,6 +66,7 @@ fn main() {
         &mut states,
         seed,
         packgen::measure::fixed_of(target),
+        to_target::Side::AtLeast,
     );
     let keep: Vec<bool> = states.iter().map(|s| s & state::DELETED == 0).collect();
     p.retain(&keep);

@@ -11,12 +11,15 @@ use std::path::PathBuf;
 const AFTER_HELP: &str = "\
 Every option overrides the same key of the scene file (keys are the option names with
 '_' for '-': box, origin, radius, psd, psd_clip, periodic, algorithm, insertion_fraction,
-min_overlaps, overlap_threshold, target_fraction, best_effort, seed, output, refill).
+min_overlaps, overlap_threshold, target_fraction, best_effort, seed, output, refill,
+overlap_tolerance, max_iterations).
 Without a scene file packgen runs its embedded default scene (the seed report's):
 
     box = [20.0, 20.0, 20.0]
     radius = 1.0
     algorithm = 2
+
+`packgen report FILE.h5` prints a finished packing's trace and writes its plots.
 
 Run on many ranks with `mpirun -n N packgen SCENE` (add --bind-to none so each rank can
 use several threads). The output is one HDF5 file plus an XDMF sidecar for ParaView.
@@ -49,12 +52,14 @@ pub struct Cli {
     /// [default: none].
     #[arg(long, value_name = "AXES")]
     pub periodic: Option<String>,
-    /// Deletion algorithm: 1 (keep in order, delete what overlaps), 2 (delete the most
-    /// overlapped first) or priority (keep the least overlapped first) [default: 2].
-    #[arg(long, value_name = "1|2|priority")]
+    /// 1 (keep in order, delete what overlaps), 2 (delete the most overlapped first),
+    /// priority (keep the least overlapped first), or relax (place the spheres a target
+    /// needs, then push them apart) [default: 2; relax for targets above 0.30, or when
+    /// deletion ends below the target].
+    #[arg(long, value_name = "1|2|priority|relax")]
     pub algorithm: Option<String>,
-    /// Sum of candidate volumes / box volume [default: 1.0, near the best of either
-    /// algorithm; see README].
+    /// Sum of candidate volumes / box volume [default: 5 for algorithms 1 and 2, 30 for
+    /// priority: near each one's best packing at a moderate cost; see README].
     #[arg(long, value_name = "F")]
     pub insertion_fraction: Option<f64>,
     /// Algorithm 2's starting overlap-count threshold [default: the largest count present].
@@ -87,6 +92,13 @@ pub struct Cli {
     /// attempts per cell [default: 0, no refill].
     #[arg(long, value_name = "N")]
     pub refill: Option<i64>,
+    /// Relaxation: largest overlap accepted, relative to the smaller radius [default: 1e-6].
+    #[arg(long, value_name = "TOL")]
+    pub overlap_tolerance: Option<f64>,
+    /// Relaxation: iterations before giving up (then exit 3 unless --best-effort)
+    /// [default: 200000].
+    #[arg(long, value_name = "N")]
+    pub max_iterations: Option<i64>,
     /// Threads per rank [default: all cores, or RAYON_NUM_THREADS].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
@@ -123,6 +135,8 @@ impl Cli {
             seed: self.seed,
             output: self.output.clone(),
             refill: self.refill,
+            overlap_tolerance: self.overlap_tolerance.map(crate::scene::Number::Float),
+            max_iterations: self.max_iterations,
         })
     }
 
@@ -143,31 +157,30 @@ impl Cli {
     }
 }
 
+/// `packgen report FILE.h5`: the trace and plots of a finished run.
+#[derive(Debug, Parser)]
+#[command(
+    name = "packgen report",
+    version,
+    about = "Print a packing's trace and write its plots (SVG): overlap and packing fraction against wall time, and the packing-fraction profile along each axis."
+)]
+pub struct ReportCli {
+    /// A packing written by packgen.
+    pub file: PathBuf,
+    /// Directory for the plots [default: next to the file].
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+}
+
 /// Parses `args`, runs, and returns the exit status. Errors are printed by
 /// rank 0 only; every rank returns the same status.
 pub fn main_with(args: Vec<String>, comm: &dyn Comm) -> i32 {
+    if args.get(1).map(String::as_str) == Some("report") {
+        return report_with(&args[1..], comm);
+    }
     let cli = match Cli::try_parse_from(&args) {
         Ok(cli) => cli,
-        Err(e) => {
-            if comm.rank() == 0 {
-                use clap::error::ErrorKind;
-                match e.kind() {
-                    ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
-                        let _ = e.print();
-                    }
-                    // One line, like every other packgen error.
-                    _ => {
-                        let text = e.to_string();
-                        let first = text.lines().next().unwrap_or("invalid arguments");
-                        eprintln!(
-                            "packgen: error: {}",
-                            first.trim_start_matches("error: ").trim()
-                        );
-                    }
-                }
-            }
-            return e.exit_code();
-        }
+        Err(e) => return print_clap_error(e, comm),
     };
     match run_cli(&cli, comm) {
         Ok(()) => 0,
@@ -178,6 +191,51 @@ pub fn main_with(args: Vec<String>, comm: &dyn Comm) -> i32 {
             e.exit_code()
         }
     }
+}
+
+/// Reports are serial: rank 0 writes them, the other ranks have nothing to do.
+fn report_with(args: &[String], comm: &dyn Comm) -> i32 {
+    let cli = match ReportCli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => return print_clap_error(e, comm),
+    };
+    if comm.rank() != 0 {
+        return 0;
+    }
+    match crate::report::report(&crate::report::ReportOptions {
+        file: cli.file,
+        out_dir: cli.out_dir,
+    }) {
+        Ok(text) => {
+            print!("{text}");
+            0
+        }
+        Err(e) => {
+            eprintln!("packgen: error: {e}");
+            e.exit_code()
+        }
+    }
+}
+
+/// Prints a parse error as one line (help and version as they are) on rank 0.
+fn print_clap_error(e: clap::Error, comm: &dyn Comm) -> i32 {
+    if comm.rank() == 0 {
+        use clap::error::ErrorKind;
+        match e.kind() {
+            ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+                let _ = e.print();
+            }
+            _ => {
+                let text = e.to_string();
+                let first = text.lines().next().unwrap_or("invalid arguments");
+                eprintln!(
+                    "packgen: error: {}",
+                    first.trim_start_matches("error: ").trim()
+                );
+            }
+        }
+    }
+    e.exit_code()
 }
 
 fn run_cli(cli: &Cli, comm: &dyn Comm) -> Result<()> {

@@ -2,6 +2,10 @@
 //! library, exit with its status.
 
 fn main() {
+    // A panic is a packgen bug: say so in one line rather than a backtrace.
+    std::panic::set_hook(Box::new(|info| {
+        eprintln!("packgen: internal error (please report it): {info}");
+    }));
     let args: Vec<String> = std::env::args().collect();
     #[cfg(feature = "mpi")]
     let code = match packgen::comm::MpiUniverse::init() {

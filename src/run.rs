@@ -12,6 +12,7 @@ use crate::measure::{self, Stats};
 use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use crate::refill;
+use crate::relax;
 use crate::scene::{Algorithm, Scene};
 use crate::trace::{RunTrace, StageClock};
 use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
@@ -60,7 +61,13 @@ fn available_memory() -> Option<f64> {
 
 /// Refuses scenes whose candidates would not fit in memory or in the id
 /// layout, before anything is allocated.
-fn check_size(scene: &Scene, grid: &CellGrid, params: &InsertParams, ranks: usize) -> Result<()> {
+fn check_size(
+    scene: &Scene,
+    grid: &CellGrid,
+    params: &InsertParams,
+    comm: &dyn Comm,
+) -> Result<()> {
+    let ranks = comm.size();
     if grid.cells() >= 1u64 << (64 - insert::CELL_SHIFT) {
         return Err(Error::invalid(
             "box (--box)",
@@ -85,10 +92,10 @@ fn check_size(scene: &Scene, grid: &CellGrid, params: &InsertParams, ranks: usiz
             } else {
                 BYTES_PER_RADIUS
             });
-    if let Some(avail) = available_memory() {
-        // Ranks on one machine share its memory; on a cluster each node has its own.
-        if bytes > 0.9 * avail {
-            return Err(Error::invalid(
+    // Every rank must take the same decision: use the least memory any rank sees.
+    let avail = comm.min_f64(available_memory().unwrap_or(f64::INFINITY));
+    if avail.is_finite() && bytes > 0.9 * avail {
+        return Err(Error::invalid(
                 "insertion fraction (--insertion-fraction)",
                 format!(
                     "about {:.3e} candidates need about {:.1} GiB per rank, but {:.1} GiB is available; use more ranks, a smaller box or a lower insertion fraction",
@@ -97,27 +104,46 @@ fn check_size(scene: &Scene, grid: &CellGrid, params: &InsertParams, ranks: usiz
                     avail / 2f64.powi(30)
                 ),
             ));
-        }
     }
     Ok(())
 }
 
-/// Runs `scene` on the ranks of `comm` and writes its output.
+/// Runs `scene` on the ranks of `comm` and writes its output. A scene that
+/// names no algorithm and whose target deletion cannot reach is relaxed.
 pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     let progress = Progress::new(comm, scene.options.quiet);
-    let mut trace = RunTrace::default();
-    let grid = CellGrid::new(
-        scene.origin,
-        scene.box_len,
-        scene.periodic,
-        2.0 * scene.sizes.r_max(),
-    );
+    if scene.algorithm == Algorithm::Relax {
+        return run_relaxation(scene, comm, &progress);
+    }
+    match run_deletion_pipeline(scene, comm, &progress) {
+        Err(Error::TargetNotReached { message, .. }) if !scene.algorithm_given => {
+            progress.say(|| format!("{message}: switching to relaxation"));
+            let relaxed = Scene {
+                algorithm: Algorithm::Relax,
+                ..scene.clone()
+            };
+            run_relaxation(&relaxed, comm, &progress)
+        }
+        other => other,
+    }
+}
+
+/// The plan, and the candidates inserted into it (the first stage).
+fn plan_and_insert(
+    scene: &Scene,
+    comm: &dyn Comm,
+    progress: &Progress,
+    cell_diameter: f64,
+    insertion_fraction: f64,
+    trace: &mut RunTrace,
+) -> Result<(Plan, Particles, u64)> {
+    let grid = CellGrid::new(scene.origin, scene.box_len, scene.periodic, cell_diameter);
     let params = InsertParams {
         seed: scene.seed,
         sizes: &scene.sizes,
-        insertion_fraction: scene.insertion_fraction,
+        insertion_fraction,
     };
-    check_size(scene, &grid, &params, comm.size())?;
+    check_size(scene, &grid, &params, comm)?;
     let plan = Plan::new(grid, comm.rank(), comm.size())?;
     progress.say(|| {
         let g = &plan.grid;
@@ -132,11 +158,10 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
             rayon::current_num_threads()
         )
     });
-
     let mut clock = StageClock::start("insert");
-    let mut particles = insert::insert(&plan, &params);
+    let particles = insert::insert(&plan, &params);
     let inserted = measure::measure_fraction(&plan, &particles, comm, |_| true);
-    clock.row(inserted.0, inserted.1, 0, 0.0, inserted.0);
+    clock.row_partial(inserted.0, inserted.1, None, None, inserted.0);
     progress.say(|| {
         format!(
             "insert: {} candidates, insertion fraction {:.4}, {:.2} s",
@@ -145,8 +170,21 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
             clock.elapsed()
         )
     });
-    clock.finish(&mut trace);
+    clock.finish(trace);
+    Ok((plan, particles, inserted.0))
+}
 
+/// insert -> delete -> (refill) -> (random deletion to the target).
+fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
+    let mut trace = RunTrace::default();
+    let (plan, mut particles, candidates) = plan_and_insert(
+        scene,
+        comm,
+        progress,
+        2.0 * scene.sizes.r_max(),
+        scene.insertion_fraction,
+        &mut trace,
+    )?;
     let mut states = vec![0u8; particles.len()];
     run_deletion(
         scene,
@@ -155,9 +193,10 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
         comm,
         &mut states,
         &mut trace,
-        &progress,
+        progress,
     );
     compact(&mut particles, &states);
+    drop(states);
 
     if scene.refill > 0 {
         let mut clock = StageClock::start("refill");
@@ -170,7 +209,7 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
             scene.refill,
         );
         let st = measure::measure_fraction(&plan, &particles, comm, |_| true);
-        clock.row(st.0, st.1, 0, 0.0, added);
+        clock.row_partial(st.0, st.1, None, None, added);
         progress.say(|| {
             format!(
                 "refill: added {added}, {} particles, packing fraction {:.4}, {:.2} s",
@@ -186,17 +225,98 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
         Some(target) => Some(reduce_to_target(
             scene,
             target,
+            to_target::Side::AtMost,
             &plan,
             &mut particles,
             comm,
             &mut trace,
-            &progress,
+            progress,
         )?),
         None => None,
     };
+    finish(
+        scene,
+        &plan,
+        &particles,
+        comm,
+        trace,
+        candidates,
+        target_reached,
+        progress,
+    )
+}
 
+/// insert (as many spheres as the target needs) -> random deletion to just
+/// above the target -> relax until the overlaps are below the tolerance.
+fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
+    let target = scene
+        .target_fraction
+        .expect("relaxation has a target (checked by the scene)");
+    let mut trace = RunTrace::default();
+    // Draw a few standard deviations more than the target needs, so that the
+    // random deletion can always stop exactly at it.
+    let expected = target * scene.box_len.iter().product::<f64>() / scene.sizes.mean_volume();
+    let fraction = target * (1.0 + 6.0 / expected.max(1.0).sqrt()) + 1e-9;
+    let cell_diameter = 2.0 * scene.sizes.r_max() * (1.0 + relax::RELAX_SKIN);
+    let (plan, mut particles, candidates) =
+        plan_and_insert(scene, comm, progress, cell_diameter, fraction, &mut trace)?;
+    reduce_to_target(
+        scene,
+        target,
+        to_target::Side::AtLeast,
+        &plan,
+        &mut particles,
+        comm,
+        &mut trace,
+        progress,
+    )?;
+
+    let mut clock = StageClock::start("relax");
+    let params = relax::RelaxParams {
+        tolerance: scene.overlap_tolerance,
+        max_iterations: scene.max_iterations,
+        seed: scene.seed,
+    };
+    let outcome = relax::relax(&plan, comm, &mut particles, &params, &mut clock, |line| {
+        progress.say(|| line.to_string())
+    });
+    clock.finish(&mut trace);
+    if !outcome.converged {
+        let message = format!(
+            "after {} iterations the largest overlap is {:.3e} of the smaller radius, above the tolerance {:e} (raise --max-iterations or --overlap-tolerance, lower the target, or pass --best-effort to keep it)",
+            outcome.iterations, outcome.max_overlap, scene.overlap_tolerance
+        );
+        if !scene.best_effort {
+            return Err(Error::TargetNotReached { target, message });
+        }
+        progress.say(|| format!("warning: {message}"));
+    }
+    finish(
+        scene,
+        &plan,
+        &particles,
+        comm,
+        trace,
+        candidates,
+        Some(outcome.converged),
+        progress,
+    )
+}
+
+/// measure -> write -> summary.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    scene: &Scene,
+    plan: &Plan,
+    particles: &Particles,
+    comm: &dyn Comm,
+    mut trace: RunTrace,
+    candidates: u64,
+    target_reached: Option<bool>,
+    progress: &Progress,
+) -> Result<Summary> {
     let mut clock = StageClock::start("measure");
-    let stats = measure::measure(&plan, &particles, comm, |_| true);
+    let stats = measure::measure(plan, particles, comm, |_| true);
     clock.row(
         stats.particles,
         stats.packing_fraction,
@@ -207,12 +327,12 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     clock.finish(&mut trace);
 
     let clock = StageClock::start("write");
-    write_output(scene, &plan, &particles, comm, &stats, &trace)?;
+    write_output(scene, plan, particles, comm, &stats, &trace)?;
     clock.finish(&mut trace);
 
     let summary = Summary {
         stats,
-        candidates: inserted.0,
+        candidates,
         trace,
         target_reached,
     };
@@ -228,9 +348,11 @@ fn compact(particles: &mut Particles, states: &[u8]) {
 
 /// Deletes random particles down to `target`; Ok(false) when the packing is
 /// already below it and `--best-effort` allows going on.
+#[allow(clippy::too_many_arguments)]
 fn reduce_to_target(
     scene: &Scene,
     target: f64,
+    side: to_target::Side,
     plan: &Plan,
     particles: &mut Particles,
     comm: &dyn Comm,
@@ -260,11 +382,12 @@ fn reduce_to_target(
         &mut states,
         scene.seed,
         measure::fixed_of(target),
+        side,
     );
     ghost::refresh_halo(plan, comm, particles, &mut states);
     compact(particles, &states);
     let after = measure::measure_fraction(plan, particles, comm, |_| true);
-    clock.row(after.0, after.1, 0, 0.0, deleted);
+    clock.row_partial(after.0, after.1, None, None, deleted);
     progress.say(|| {
         format!(
             "to_target: deleted {deleted} at random, packing fraction {:.4}",
@@ -291,22 +414,29 @@ fn run_deletion(
         Algorithm::Greedy => {
             let rounds = greedy::run(&ctx, states);
             let st = measure::measure_fraction(plan, particles, comm, |i| alive(states, i));
-            clock.row(st.0, st.1, 0, 0.0, rounds);
+            clock.row_partial(st.0, st.1, None, None, rounds);
             progress.say(|| format!("delete (algorithm 1): {} particles, packing fraction {:.4}, {rounds} exchange round(s)", st.0, st.1));
         }
         Algorithm::MinOverlaps => {
             min_overlaps::run(&ctx, states, scene.min_overlaps, |round, s| {
                 let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
-                clock.row(st.0, st.1, 0, 0.0, round.deleted);
+                clock.row_partial(
+                    st.0,
+                    st.1,
+                    Some(round.overlapping_pairs),
+                    None,
+                    round.deleted,
+                );
                 progress.say(|| {
                     format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
                 });
             });
         }
+        Algorithm::Relax => unreachable!("relaxation runs its own pipeline"),
         Algorithm::Priority => {
             priority::run(&ctx, states, |round, deleted, s| {
                 let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
-                clock.row(st.0, st.1, 0, 0.0, deleted);
+                clock.row_partial(st.0, st.1, None, None, deleted);
                 progress.say(|| format!("delete (priority): round {round:>3}: deleted {deleted:>10}, {} undecided or kept, packing fraction {:.4}", st.0, st.1));
             });
         }

@@ -8,13 +8,17 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// The scene `packgen` runs with no arguments: the seed report's.
-pub const DEFAULT_SCENE: &str = r#"# The seed report's scene: a 20 x 20 x 20 box of radius-1 spheres, algorithm 2.
+pub const DEFAULT_SCENE: &str = r#"# The seed report's scene: a 20 x 20 x 20 box of radius-1 spheres, algorithm 2
+# (the default algorithm).
 box = [20.0, 20.0, 20.0]
 radius = 1.0
-algorithm = 2
 seed = 1
 output = "packing.h5"
 "#;
+
+/// Targets above this send a scene without an explicit algorithm straight
+/// to relaxation (algorithms 1 and 2 end near 0.27-0.30).
+pub const AUTO_RELAX_ABOVE: f64 = 0.30;
 
 /// Largest packing fraction equal spheres can reach (face-centred cubic).
 pub const KEPLER: f64 = 0.740_480_489_693_061;
@@ -28,18 +32,21 @@ pub enum Algorithm {
     MinOverlaps,
     /// Keep the least overlapped first (minimum-degree greedy).
     Priority,
+    /// Place the spheres the target needs, then remove their overlaps.
+    Relax,
 }
 
 impl Algorithm {
-    /// Parses `1`, `2` or `priority`.
+    /// Parses `1`, `2`, `priority` or `relax`.
     pub fn parse(text: &str) -> Result<Self> {
         match text.trim() {
             "1" => Ok(Algorithm::Greedy),
             "2" => Ok(Algorithm::MinOverlaps),
             "priority" => Ok(Algorithm::Priority),
+            "relax" => Ok(Algorithm::Relax),
             other => Err(Error::invalid(
                 "algorithm (--algorithm)",
-                format!("unknown algorithm '{other}'; allowed: 1, 2, priority"),
+                format!("unknown algorithm '{other}'; allowed: 1, 2, priority, relax"),
             )),
         }
     }
@@ -50,6 +57,7 @@ impl Algorithm {
             Algorithm::Greedy => "1",
             Algorithm::MinOverlaps => "2",
             Algorithm::Priority => "priority",
+            Algorithm::Relax => "relax",
         }
     }
 
@@ -57,17 +65,20 @@ impl Algorithm {
     /// the algorithm on the seed's scene (measured, see README).
     pub fn default_insertion_fraction(self) -> f64 {
         match self {
-            Algorithm::Greedy => 1.0,
-            Algorithm::MinOverlaps => 1.0,
-            Algorithm::Priority => 1.0,
+            Algorithm::Greedy => 5.0,
+            Algorithm::MinOverlaps => 5.0,
+            Algorithm::Priority => 30.0,
+            // Relaxation draws what the target needs (see `run`).
+            Algorithm::Relax => 0.0,
         }
     }
 
     /// Default refill attempts per cell (0: no refill stage).
     pub fn default_refill(self) -> u32 {
         match self {
-            Algorithm::Greedy | Algorithm::MinOverlaps => 0,
-            Algorithm::Priority => 0,
+            Algorithm::Greedy | Algorithm::MinOverlaps | Algorithm::Priority | Algorithm::Relax => {
+                0
+            }
         }
     }
 }
@@ -127,6 +138,8 @@ pub struct SceneInput {
     pub seed: Option<u64>,
     pub output: Option<PathBuf>,
     pub refill: Option<i64>,
+    pub overlap_tolerance: Option<Number>,
+    pub max_iterations: Option<i64>,
 }
 
 macro_rules! overlay {
@@ -181,7 +194,9 @@ impl SceneInput {
             best_effort,
             seed,
             output,
-            refill
+            refill,
+            overlap_tolerance,
+            max_iterations
         )
     }
 }
@@ -212,6 +227,13 @@ pub struct Scene {
     pub output: PathBuf,
     /// Refill attempts per owned cell after deletion (0: no refill).
     pub refill: u32,
+    /// True when the scene named the algorithm (else packgen may switch to
+    /// relaxation when deletion cannot reach the target).
+    pub algorithm_given: bool,
+    /// Relaxation: largest overlap accepted, relative to the smaller radius.
+    pub overlap_tolerance: f64,
+    /// Relaxation: iterations before giving up.
+    pub max_iterations: u64,
     pub options: RunOptions,
 }
 
@@ -374,13 +396,35 @@ impl Scene {
                 ));
             }
         }
-        let algorithm = Algorithm::parse(
+        let algorithm_given = input.algorithm.is_some();
+        let mut algorithm = Algorithm::parse(
             &input
                 .algorithm
                 .as_ref()
                 .map(TextOrNumber::text)
                 .unwrap_or_else(|| "2".into()),
         )?;
+        let overlap_tolerance = finite_in(
+            "overlap tolerance (--overlap-tolerance)",
+            input
+                .overlap_tolerance
+                .map(Number::value)
+                .unwrap_or(crate::relax::DEFAULT_TOLERANCE),
+            0.0,
+            0.1,
+            true,
+            "in (0, 0.1] (a fraction of the smaller radius)",
+        )?;
+        let max_iterations = match input.max_iterations {
+            None => crate::relax::DEFAULT_MAX_ITERATIONS,
+            Some(k) if k >= 1 => k as u64,
+            Some(k) => {
+                return Err(Error::invalid(
+                    "maximum iterations (--max-iterations)",
+                    format!("must be a positive integer, got {k}"),
+                ))
+            }
+        };
         let insertion_fraction = match input.insertion_fraction {
             Some(f) => finite_in(
                 "insertion fraction (--insertion-fraction)",
@@ -424,6 +468,17 @@ impl Scene {
                 )
             })
             .transpose()?;
+        match target_fraction {
+            // Deletion does not get near such targets: relax straight away.
+            Some(t) if !algorithm_given && t > AUTO_RELAX_ABOVE => algorithm = Algorithm::Relax,
+            None if algorithm == Algorithm::Relax => {
+                return Err(Error::invalid(
+                    "algorithm (--algorithm)",
+                    "relax needs a target packing fraction (--target-fraction)",
+                ))
+            }
+            _ => {}
+        }
         let refill = match input.refill {
             None => algorithm.default_refill(),
             Some(k) if (0..=1_000_000).contains(&k) => k as u32,
@@ -450,6 +505,9 @@ impl Scene {
             seed: input.seed.unwrap_or(1),
             output,
             refill,
+            algorithm_given,
+            overlap_tolerance,
+            max_iterations,
             options,
         })
     }
@@ -503,6 +561,12 @@ impl Scene {
         );
         if let Some(t) = self.target_fraction {
             s += &format!("target_fraction = {t:?}\n");
+        }
+        if self.algorithm == Algorithm::Relax {
+            s += &format!(
+                "overlap_tolerance = {:?}\nmax_iterations = {}\n",
+                self.overlap_tolerance, self.max_iterations
+            );
         }
         s += &format!(
             "best_effort = {}\nseed = {}\noutput = {:?}\n",

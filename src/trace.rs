@@ -14,10 +14,12 @@ pub struct TraceRow {
     pub particles: u64,
     /// Packing fraction after this round.
     pub packing_fraction: f64,
-    /// Overlapping pairs (beyond the threshold) still present.
-    pub overlapping_pairs: u64,
-    /// Largest overlap, relative to the smaller radius of the pair.
-    pub max_overlap: f64,
+    /// Overlapping pairs still present (None: not measured in this round;
+    /// stored as NaN).
+    pub overlapping_pairs: Option<u64>,
+    /// Largest overlap, relative to the smaller radius of the pair (None: not
+    /// measured; stored as NaN).
+    pub max_overlap: Option<f64>,
     /// Particles deleted, added or moved in this round.
     pub changed: u64,
 }
@@ -62,13 +64,31 @@ impl StageClock {
         self.start.elapsed().as_secs_f64()
     }
 
-    /// Appends a row stamped with the current elapsed time.
+    /// Appends a fully measured row stamped with the current elapsed time.
     pub fn row(
         &mut self,
         particles: u64,
         packing_fraction: f64,
         overlapping_pairs: u64,
         max_overlap: f64,
+        changed: u64,
+    ) {
+        self.row_partial(
+            particles,
+            packing_fraction,
+            Some(overlapping_pairs),
+            Some(max_overlap),
+            changed,
+        );
+    }
+
+    /// Appends a row whose overlap figures may not have been measured.
+    pub fn row_partial(
+        &mut self,
+        particles: u64,
+        packing_fraction: f64,
+        overlapping_pairs: Option<u64>,
+        max_overlap: Option<f64>,
         changed: u64,
     ) {
         let elapsed = self.elapsed();

@@ -18,6 +18,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 pub struct Round {
     pub threshold: u32,
     pub deleted: u64,
+    /// Pairs overlapping beyond the threshold after the round.
+    pub overlapping_pairs: u64,
 }
 
 /// Runs algorithm 2 from threshold `start` (None: the largest count present).
@@ -109,13 +111,19 @@ pub fn run(
         for s in states.iter_mut() {
             *s &= !(state::CANDIDATE | state::DECIDED);
         }
-        after_round(
-            Round {
-                threshold: m,
-                deleted: ctx.comm.sum_u64(deleted),
-            },
-            states,
-        );
+        // Each pair is counted once by each of its two particles' owners.
+        let counted: u64 = owned
+            .clone()
+            .into_par_iter()
+            .filter(|&i| states[i] & state::DELETED == 0)
+            .map(|i| count[i].load(Ordering::Relaxed) as u64)
+            .sum();
+        let round = Round {
+            threshold: m,
+            deleted: ctx.comm.sum_u64(deleted),
+            overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
+        };
+        after_round(round, states);
         // Skip thresholds no particle reaches.
         m = (m - 1).min(top_count(states));
     }

@@ -8,6 +8,7 @@
 //! integer relative to the global maximum term (an exact `max`), and the
 //! integers are summed (exactly). Every rank then sees the same bits.
 
+use super::forces::Overlaps;
 use super::{Geometry, Work};
 use crate::comm::Comm;
 use crate::particles::Particles;
@@ -69,65 +70,41 @@ impl Fire {
         let bits = 64 - n_global.max(1).leading_zeros();
         let k = 62 - bits as i32;
         Fire {
-            dt: DT_START,
-            alpha: ALPHA_START,
+            dt: super::tune("DT_START", DT_START),
+            alpha: super::tune("ALPHA_START", ALPHA_START),
             n_positive: 0,
             steps: 0,
             one: 2f64.powi(k),
         }
     }
 
-    /// Exact global sums of the owned particles' terms.
-    fn sums(&self, comm: &dyn Comm, particles: &Particles, work: &Work, geo: &Geometry) -> Sums {
-        let o = work.owned.start;
-        let term = |k: usize| {
-            let m = mass(particles.r(o + k), geo.r_min);
-            let (f, v) = (work.force[k], work.vel[k]);
-            let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
-            let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-            (f[0] * v[0] + f[1] * v[1] + f[2] * v[2], f2 / m, m * v2)
-        };
-        let n = work.vel.len();
-        let (fmax, vmax) = (0..n)
-            .into_par_iter()
-            .with_min_len(1024)
-            .map(|k| {
-                let t = term(k);
-                (t.1, t.2)
-            })
-            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-        let (fmax, vmax) = (comm.max_f64(fmax), comm.max_f64(vmax));
+    /// Exact global sums of the owned particles' terms (`work.terms`, whose
+    /// local maxima are in `local`).
+    fn sums(&self, comm: &dyn Comm, work: &Work, local: &Overlaps) -> Sums {
+        let fmax = comm.max_f64(local.max_force2);
+        let vmax = comm.max_f64(local.max_vel2);
         let pmax = (fmax * vmax).sqrt();
         let one = self.one;
-        let fixed = |x: f64, scale: f64| -> u64 {
-            if scale > 0.0 {
-                ((x / scale).min(1.0) * one) as u64
-            } else {
-                0
-            }
-        };
-        let (pos, neg, f2, v2) = (0..n)
-            .into_par_iter()
-            .with_min_len(1024)
-            .map(|k| {
-                let (p, f2, v2) = term(k);
-                let (pos, neg) = if p >= 0.0 {
-                    (fixed(p, pmax), 0)
-                } else {
-                    (0, fixed(-p, pmax))
-                };
-                (pos, neg, fixed(f2, fmax), fixed(v2, vmax))
+        let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
+        let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
+        let fixed = |x: f64, s: f64| -> u64 { (x * s).min(one) as u64 };
+        let (pos, neg, f2, v2) = work
+            .terms
+            .par_iter()
+            .with_min_len(4096)
+            .map(|t| {
+                let p = fixed(t[0].abs(), sp);
+                let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
+                (pos, neg, fixed(t[1], sf), fixed(t[2], sv))
             })
             .reduce(
                 || (0, 0, 0, 0),
                 |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
             );
         let pack = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
-        let p = comm.sum_u128(pack(pos, neg));
-        let n2 = comm.sum_u128(pack(f2, v2));
         let split = |x: u128| ((x >> 64) as u64, x as u64);
-        let (pos, neg) = split(p);
-        let (f2, v2) = split(n2);
+        let (pos, neg) = split(comm.sum_u128(pack(pos, neg)));
+        let (f2, v2) = split(comm.sum_u128(pack(f2, v2)));
         Sums {
             power: (pos as i128 - neg as i128) as f64 / one * pmax,
             force2: f2 as f64 / one * fmax,
@@ -144,20 +121,23 @@ impl Fire {
         particles: &Particles,
         work: &mut Work,
         geo: &Geometry,
+        local: &Overlaps,
     ) -> u64 {
-        let mut s = self.sums(comm, particles, work, geo);
+        let mut s = self.sums(comm, work, local);
         let back = s.power <= 0.0;
         if !back {
             self.n_positive += 1;
             if self.n_positive > N_DELAY {
-                self.dt = (self.dt * F_INC).min(DT_MAX);
-                self.alpha *= F_ALPHA;
+                self.dt =
+                    (self.dt * super::tune("F_INC", F_INC)).min(super::tune("DT_MAX", DT_MAX));
+                self.alpha *= super::tune("F_ALPHA", F_ALPHA);
             }
         } else {
             self.n_positive = 0;
             if self.steps >= N_DELAY {
-                self.dt = (self.dt * F_DEC).max(DT_MIN);
-                self.alpha = ALPHA_START;
+                self.dt =
+                    (self.dt * super::tune("F_DEC", F_DEC)).max(super::tune("DT_MIN", DT_MIN));
+                self.alpha = super::tune("ALPHA_START", ALPHA_START);
             }
             s.power = 0.0;
             s.vel2 = 0.0;
@@ -176,7 +156,8 @@ impl Fire {
         let hi: [f64; 3] = [0, 1, 2].map(|a| grid.lo[a] + grid.len[a]);
         let o = work.owned.start;
         let owned = work.owned.clone();
-        let (r_min, step) = (geo.r_min, geo.step);
+        let step = geo.step;
+        let inv_mass = &work.inv_mass;
         work.pos[owned]
             .par_iter_mut()
             .zip(work.vel.par_iter_mut())
@@ -185,7 +166,7 @@ impl Fire {
             .with_min_len(1024)
             .map(|(k, ((x, v), f))| {
                 let r = particles.r(o + k);
-                let inv_m = 1.0 / mass(r, r_min);
+                let inv_m = inv_mass[k];
                 let start = *x;
                 let mut p = *x;
                 if back {

@@ -9,7 +9,7 @@
 //! how the box is split or how many threads run.
 
 use super::{Geometry, Work};
-use crate::particles::Particles;
+use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use crate::rng::mix;
 use rayon::prelude::*;
@@ -30,6 +30,12 @@ impl NeighbourList {
     #[inline]
     fn of(&self, k: usize) -> &[u32] {
         &self.idx[self.start[k]..self.start[k + 1]]
+    }
+
+    /// The raw rows (benchmarks).
+    #[cfg(test)]
+    pub(super) fn raw(&self) -> (&[usize], &[u32]) {
+        (&self.start, &self.idx)
     }
 
     /// Total entries.
@@ -106,6 +112,21 @@ pub(super) struct Overlaps {
     pub max_overlap: f64,
     /// Overlapping pairs of real spheres, each counted by its smaller id.
     pub pairs: u64,
+    /// Largest `|F|^2 / m` (the scale of the fixed-point force norm).
+    pub max_force2: f64,
+    /// Largest `m |v|^2`.
+    pub max_vel2: f64,
+}
+
+impl Overlaps {
+    fn merge(self, b: Overlaps) -> Overlaps {
+        Overlaps {
+            max_overlap: self.max_overlap.max(b.max_overlap),
+            pairs: self.pairs + b.pairs,
+            max_force2: self.max_force2.max(b.max_force2),
+            max_vel2: self.max_vel2.max(b.max_vel2),
+        }
+    }
 }
 
 /// A unit direction for the pair (`a`, `b`), `a < b`, from their ids: the
@@ -126,8 +147,9 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
     [1.0, 0.0, 0.0]
 }
 
-/// Computes the force on every owned particle into `work.force` and returns
-/// the overlap figures of the real spheres.
+/// Computes the force on every owned particle into `work.force`, with the
+/// FIRE terms `(F . v, |F|^2 / m, m |v|^2)` into `work.terms`, and returns
+/// the overlap figures of the real spheres and the terms' maxima.
 pub(super) fn forces(
     plan: &Plan,
     particles: &Particles,
@@ -135,58 +157,112 @@ pub(super) fn forces(
     geo: &Geometry,
     seed: u64,
 ) -> Overlaps {
+    match &particles.radius {
+        Radii::Uniform(r) => {
+            let r = *r;
+            forces_with::<true>(plan, particles, work, geo, seed, move |_| r)
+        }
+        Radii::PerParticle(v) => forces_with::<false>(plan, particles, work, geo, seed, |i| v[i]),
+    }
+}
+
+/// [`forces`] with the radius of held particle `i` given by `radius(i)`;
+/// `MONO` when that is one constant (the largest real overlap is then the
+/// smallest distance's, so the loop needs no division for it).
+fn forces_with<const MONO: bool>(
+    plan: &Plan,
+    particles: &Particles,
+    work: &mut Work,
+    geo: &Geometry,
+    seed: u64,
+    radius: impl Fn(usize) -> f64 + Sync,
+) -> Overlaps {
     let grid = &plan.grid;
     let owned = work.owned.clone();
-    let (pos, list) = (&work.pos, &work.list);
-    work.force.resize(owned.len(), [0.0; 3]);
+    let n = owned.len();
+    work.force.resize(n, [0.0; 3]);
+    work.terms.resize(n, [0.0; 3]);
+    let (pos, list, vel, inv_mass) = (&work.pos, &work.list, &work.vel, &work.inv_mass);
+    let ids = &particles.id;
+    let inflate = geo.inflate;
     work.force
         .par_iter_mut()
+        .zip(work.terms.par_iter_mut())
         .enumerate()
-        .with_min_len(256)
-        .map(|(k, f)| {
+        .with_min_len(512)
+        .map(|(k, (f, t))| {
             let i = owned.start + k;
-            let (pi, ri, idi) = (pos[i], particles.r(i), particles.id[i]);
+            let (pi, ri, idi) = (pos[i], radius(i), ids[i]);
+            // Branch-free over the candidates: while overlaps are large about
+            // half of them touch, a coin flip for a branch predictor. A
+            // coincident pair (d = 0) spoils this sum and takes the slow path.
             let mut acc = [0.0f64; 3];
             let mut worst = 0.0f64;
+            let mut nearest = f64::INFINITY;
             let mut pairs = 0u64;
+            let mut coincident = false;
             for &j in list.of(k) {
                 let j = j as usize;
-                let rj = particles.r(j);
+                let rj = radius(j);
                 let d = grid.delta(&pos[j], &pi);
                 let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let contact = (ri + rj) * geo.inflate;
-                if d2 >= contact * contact {
-                    continue;
-                }
+                let sum = ri + rj;
+                let contact = sum * inflate;
                 let dist = d2.sqrt();
-                let real = (ri + rj - dist) / ri.min(rj);
-                if real > 0.0 {
-                    worst = worst.max(real);
-                    pairs += (particles.id[j] > idi) as u64;
-                }
-                let overlap = contact - dist;
-                if dist > 0.0 {
-                    let s = overlap / dist;
-                    acc[0] += s * d[0];
-                    acc[1] += s * d[1];
-                    acc[2] += s * d[2];
+                let s = if d2 < contact * contact {
+                    contact / dist - 1.0
                 } else {
-                    let idj = particles.id[j];
-                    let n = tie_direction(seed, idi.min(idj), idi.max(idj));
-                    let s = if idi < idj { overlap } else { -overlap };
-                    acc[0] += s * n[0];
-                    acc[1] += s * n[1];
-                    acc[2] += s * n[2];
+                    0.0
+                };
+                acc[0] += s * d[0];
+                acc[1] += s * d[1];
+                acc[2] += s * d[2];
+                coincident |= d2 == 0.0;
+                if MONO {
+                    nearest = nearest.min(dist);
+                } else {
+                    worst = worst.max((sum - dist) / ri.min(rj));
+                }
+                pairs += (dist < sum) as u64 & (ids[j] > idi) as u64;
+            }
+            if MONO && nearest < 2.0 * ri {
+                worst = (2.0 * ri - nearest) / ri;
+            }
+            if coincident {
+                acc = [0.0; 3];
+                for &j in list.of(k) {
+                    let j = j as usize;
+                    let contact = (ri + radius(j)) * inflate;
+                    let d = grid.delta(&pos[j], &pi);
+                    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                    if d2 >= contact * contact {
+                        continue;
+                    }
+                    let (s, u) = if d2 > 0.0 {
+                        let dist = d2.sqrt();
+                        (contact / dist - 1.0, d)
+                    } else {
+                        let idj = ids[j];
+                        let u = tie_direction(seed, idi.min(idj), idi.max(idj));
+                        (if idi < idj { contact } else { -contact }, u)
+                    };
+                    acc[0] += s * u[0];
+                    acc[1] += s * u[1];
+                    acc[2] += s * u[2];
                 }
             }
             *f = acc;
+            let v = vel[k];
+            let m_inv = inv_mass[k];
+            let f2 = (acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2]) * m_inv;
+            let v2 = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / m_inv;
+            *t = [acc[0] * v[0] + acc[1] * v[1] + acc[2] * v[2], f2, v2];
             Overlaps {
                 max_overlap: worst,
                 pairs,
+                max_force2: f2,
+                max_vel2: v2,
             }
         })
-        .reduce(Overlaps::default, |a, b| Overlaps {
-            max_overlap: a.max_overlap.max(b.max_overlap),
-            pairs: a.pairs + b.pairs,
-        })
+        .reduce(Overlaps::default, Overlaps::merge)
 }

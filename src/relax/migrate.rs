@@ -4,7 +4,7 @@
 //! below a plane, so it is always the next rank), then the halos are rebuilt
 //! and the neighbour lists with them.
 
-use super::{forces, Geometry, Work};
+use super::{fire, forces, Geometry, Work};
 use crate::comm::{Comm, NeighbourMessages};
 use crate::ghost::{self, Wire};
 use crate::particles::{Particles, Radii};
@@ -173,5 +173,10 @@ pub(super) fn rebin(
     work.vel = vel;
     work.anchor = work.pos[work.owned.clone()].to_vec();
     work.force = vec![[0.0; 3]; work.vel.len()];
+    work.terms = vec![[0.0; 3]; work.vel.len()];
+    work.inv_mass = particles
+        .owned(plan)
+        .map(|i| 1.0 / fire::mass(particles.r(i), geo.r_min))
+        .collect();
     work.list = forces::build_list(plan, particles, &work.pos, geo);
 }

@@ -103,6 +103,14 @@ struct Geometry {
     step: f64,
 }
 
+/// TEMPORARY tuning hook: `PACKGEN_RELAX_<NAME>` overrides a constant.
+pub(crate) fn tune(name: &str, default: f64) -> f64 {
+    std::env::var(format!("PACKGEN_RELAX_{name}"))
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 /// Inflation of the radii the energy sees, relative (the real spheres end
 /// separated by about this fraction of a radius).
 const INFLATE: f64 = 1e-3;
@@ -122,7 +130,7 @@ impl Geometry {
         // drift of both partners of a pair must fit in it.
         let d_max = 2.0 * r_max;
         let room = (h - d_max).max(0.0);
-        let inflate = INFLATE.min(0.25 * room / d_max);
+        let inflate = tune("INFLATE", INFLATE).min(0.25 * room / d_max);
         let room = (h - d_max * (1.0 + inflate)).max(0.0);
         // Skin for the Verlet lists: larger means fewer re-bins but longer
         // lists. Scale with the mean-ish size, not the largest, so that wide
@@ -134,7 +142,7 @@ impl Geometry {
             inflate: 1.0 + inflate,
             skin,
             r_min,
-            step: STEP,
+            step: tune("STEP", STEP),
         }
     }
 }
@@ -150,6 +158,10 @@ struct Work {
     vel: Vec<[f64; 3]>,
     /// Forces on the owned particles.
     force: Vec<[f64; 3]>,
+    /// FIRE terms of the owned particles: `F . v`, `|F|^2 / m`, `m |v|^2`.
+    terms: Vec<[f64; 3]>,
+    /// Inverse masses of the owned particles.
+    inv_mass: Vec<f64>,
     /// Positions of the owned particles when last binned.
     anchor: Vec<[f64; 3]>,
     /// Neighbour candidates of the owned particles.
@@ -196,6 +208,8 @@ pub fn relax(
         owned: owned.clone(),
         vel: vec![[0.0; 3]; owned.len()],
         force: Vec::new(),
+        terms: Vec::new(),
+        inv_mass: Vec::new(),
         anchor: Vec::new(),
         list: forces::NeighbourList::default(),
     };
@@ -233,7 +247,7 @@ pub fn relax(
             break;
         }
         let t = std::time::Instant::now();
-        moved = fire.step(plan, comm, particles, &mut work, &geo);
+        moved = fire.step(plan, comm, particles, &mut work, &geo, &stats);
         iteration += 1;
         tt[0] += t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();

@@ -49,6 +49,7 @@ pub(super) fn place(
         &mut states,
         seed,
         measure::fixed_of(target),
+        to_target::Side::AtLeast,
     );
     let keep: Vec<bool> = states.iter().map(|s| s & state::DELETED == 0).collect();
     particles.retain(&keep);
@@ -139,7 +140,10 @@ fn polydisperse_uniform_periodic_065() {
 #[test]
 #[ignore]
 fn bench_forces() {
-    let mut s = place([0.0; 3], [88.7; 3], [true; 3], "1", 0.60, 1);
+    let l: f64 = std::env::var("BENCH_L")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(88.7);
+    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
     let owned = s.particles.owned(&s.plan);
     let r = 1.0;
     let geo = Geometry::new(&s.plan, r, r);
@@ -148,19 +152,33 @@ fn bench_forces() {
         owned: owned.clone(),
         vel: vec![[0.0; 3]; owned.len()],
         force: Vec::new(),
+        terms: Vec::new(),
+        inv_mass: Vec::new(),
         anchor: Vec::new(),
         list: forces::NeighbourList::default(),
     };
     migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
     let t = std::time::Instant::now();
+    let mut st = forces::Overlaps::default();
     for _ in 0..20 {
-        forces::forces(&s.plan, &s.particles, &mut work, &geo, 1);
+        st = forces::forces(&s.plan, &s.particles, &mut work, &geo, 1);
     }
     eprintln!(
         "forces: {:.2} ms per call, {} entries",
         t.elapsed().as_secs_f64() / 20.0 * 1e3,
         work.list.entries()
     );
+    if std::env::var("ONLY_FORCES").is_ok() {
+        let t = std::time::Instant::now();
+        for _ in 0..200 {
+            st = forces::forces(&s.plan, &s.particles, &mut work, &geo, 1);
+        }
+        eprintln!(
+            "forces: {:.2} ms per call",
+            t.elapsed().as_secs_f64() / 200.0 * 1e3
+        );
+        return;
+    }
     let t = std::time::Instant::now();
     for _ in 0..5 {
         migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
@@ -172,7 +190,7 @@ fn bench_forces() {
     let mut fire = fire::Fire::new(owned.len() as u64);
     let t = std::time::Instant::now();
     for _ in 0..20 {
-        fire.step(&s.plan, &Local, &s.particles, &mut work, &geo);
+        fire.step(&s.plan, &Local, &s.particles, &mut work, &geo, &st);
     }
     eprintln!(
         "step: {:.2} ms per call",
@@ -207,5 +225,157 @@ fn bench_calibrate() {
     eprintln!(
         "calibrate: {:.2} ns per pair ({acc})",
         t.elapsed().as_secs_f64() / 20.0 / (10 * n) as f64 * 1e9
+    );
+}
+
+#[test]
+#[ignore]
+fn bench_kernel_variants() {
+    let l: f64 = std::env::var("BENCH_L")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(88.7);
+    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
+    let owned = s.particles.owned(&s.plan);
+    let geo = Geometry::new(&s.plan, 1.0, 1.0);
+    let mut work = Work {
+        pos: Vec::new(),
+        owned: owned.clone(),
+        vel: vec![[0.0; 3]; owned.len()],
+        force: Vec::new(),
+        terms: Vec::new(),
+        inv_mass: Vec::new(),
+        anchor: Vec::new(),
+        list: forces::NeighbourList::default(),
+    };
+    migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
+    let (start, idx) = work.list.raw();
+    let pos = &work.pos;
+    let g = &s.plan.grid;
+    let n = owned.len();
+    let reps = 50;
+    let time = |name: &str, f: &dyn Fn() -> f64| {
+        let t = std::time::Instant::now();
+        let mut x = 0.0;
+        for _ in 0..reps {
+            x += f();
+        }
+        eprintln!(
+            "{name}: {:.2} ns per entry ({x:.3})",
+            t.elapsed().as_secs_f64() / reps as f64 * 1e9 / idx.len() as f64
+        );
+    };
+    time("delta only", &|| {
+        let mut tot = 0.0;
+        for k in 0..n {
+            let pi = pos[k];
+            for &j in &idx[start[k]..start[k + 1]] {
+                let d = g.delta(&pos[j as usize], &pi);
+                tot += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            }
+        }
+        tot
+    });
+    time("sqrt+div", &|| {
+        let mut tot = 0.0;
+        for k in 0..n {
+            let pi = pos[k];
+            let mut acc = [0.0; 3];
+            for &j in &idx[start[k]..start[k + 1]] {
+                let d = g.delta(&pos[j as usize], &pi);
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let dist = d2.sqrt();
+                let s = if d2 < 4.004 { 2.002 / dist - 1.0 } else { 0.0 };
+                acc[0] += s * d[0];
+                acc[1] += s * d[1];
+                acc[2] += s * d[2];
+            }
+            tot += acc[0] + acc[1] + acc[2];
+        }
+        tot
+    });
+    time("plain delta (no periodic)", &|| {
+        let mut tot = 0.0;
+        for k in 0..n {
+            let pi = pos[k];
+            let mut acc = [0.0; 3];
+            for &j in &idx[start[k]..start[k + 1]] {
+                let pj = pos[j as usize];
+                let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let dist = d2.sqrt();
+                let s = if d2 < 4.004 { 2.002 / dist - 1.0 } else { 0.0 };
+                acc[0] += s * d[0];
+                acc[1] += s * d[1];
+                acc[2] += s * d[2];
+            }
+            tot += acc[0] + acc[1] + acc[2];
+        }
+        tot
+    });
+}
+
+#[test]
+#[ignore]
+fn bench_kernel_local_delta() {
+    let l: f64 = std::env::var("BENCH_L")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(88.7);
+    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
+    let owned = s.particles.owned(&s.plan);
+    let geo = Geometry::new(&s.plan, 1.0, 1.0);
+    let mut work = Work {
+        pos: Vec::new(),
+        owned: owned.clone(),
+        vel: vec![[0.0; 3]; owned.len()],
+        force: Vec::new(),
+        terms: Vec::new(),
+        inv_mass: Vec::new(),
+        anchor: Vec::new(),
+        list: forces::NeighbourList::default(),
+    };
+    migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
+    let (start, idx) = work.list.raw();
+    let pos = &work.pos;
+    let g = &s.plan.grid;
+    let n = owned.len();
+    let reps = 50;
+    let per = g.periodic;
+    let len = g.len;
+    let half = [0.5 * len[0], 0.5 * len[1], 0.5 * len[2]];
+    #[inline(always)]
+    fn mi(d: f64, p: bool, l: f64, h: f64) -> f64 {
+        if p {
+            if d > h {
+                d - l
+            } else if d < -h {
+                d + l
+            } else {
+                d
+            }
+        } else {
+            d
+        }
+    }
+    let t = std::time::Instant::now();
+    let mut x = 0.0;
+    for _ in 0..reps {
+        let mut tot = 0.0;
+        for k in 0..n {
+            let pi = pos[k];
+            for &j in &idx[start[k]..start[k + 1]] {
+                let pj = pos[j as usize];
+                let d = [
+                    mi(pi[0] - pj[0], per[0], len[0], half[0]),
+                    mi(pi[1] - pj[1], per[1], len[1], half[1]),
+                    mi(pi[2] - pj[2], per[2], len[2], half[2]),
+                ];
+                tot += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            }
+        }
+        x += tot;
+    }
+    eprintln!(
+        "local delta: {:.2} ns per entry ({x:.3})",
+        t.elapsed().as_secs_f64() / reps as f64 * 1e9 / idx.len() as f64
     );
 }

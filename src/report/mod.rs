@@ -532,8 +532,8 @@ mod tests {
             elapsed: t,
             particles: n,
             packing_fraction: phi,
-            overlapping_pairs: pairs,
-            max_overlap: overlap,
+            overlapping_pairs: Some(pairs),
+            max_overlap: Some(overlap),
             changed: pairs / 3,
         };
         let relax = |i: u64| {

@@ -293,7 +293,7 @@ fn agree_on_metadata(
                 r.overlapping_pairs,
             )
                 .hash(&mut h);
-            (r.max_overlap.to_bits(), r.changed).hash(&mut h);
+            (r.max_overlap.map(f64::to_bits), r.changed).hash(&mut h);
         }
     }
     if differs(h.finish()) {
@@ -478,8 +478,8 @@ fn write_diagnostics(
                         r.elapsed,
                         r.particles as f64,
                         r.packing_fraction,
-                        r.overlapping_pairs as f64,
-                        r.max_overlap,
+                        r.overlapping_pairs.map_or(f64::NAN, |n| n as f64),
+                        r.max_overlap.unwrap_or(f64::NAN),
                         r.changed as f64,
                     ]
                 })
@@ -614,8 +614,8 @@ mod tests {
             elapsed: 0.5 * i as f64,
             particles: 1000 - i,
             packing_fraction: 0.3 - 0.01 * i as f64,
-            overlapping_pairs: 40 - i,
-            max_overlap: 0.1 / (i + 1) as f64,
+            overlapping_pairs: Some(40 - i),
+            max_overlap: Some(0.1 / (i + 1) as f64),
             changed: 7 * i,
         }
     }
@@ -673,8 +673,8 @@ mod tests {
                         r.elapsed,
                         r.particles as f64,
                         r.packing_fraction,
-                        r.overlapping_pairs as f64,
-                        r.max_overlap,
+                        r.overlapping_pairs.map_or(f64::NAN, |n| n as f64),
+                        r.max_overlap.unwrap_or(f64::NAN),
                         r.changed as f64,
                     ]
                 })
