@@ -158,6 +158,7 @@ impl Fire {
         let owned = work.owned.clone();
         let step = geo.step;
         let inv_mass = &work.inv_mass;
+        let local = super::tune("LOCAL", 0.0);
         work.pos[owned]
             .par_iter_mut()
             .zip(work.vel.par_iter_mut())
@@ -174,6 +175,16 @@ impl Fire {
                         p[a] -= 0.5 * dt * v[a];
                     }
                     *v = [0.0; 3];
+                }
+                if local > 0.0 {
+                    let pv = v[0] * f[0] + v[1] * f[1] + v[2] * f[2];
+                    if pv < 0.0 {
+                        *v = [0.0; 3];
+                    } else if local > 1.0 {
+                        let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
+                        let c = if f2 > 0.0 { pv / f2 } else { 0.0 };
+                        *v = [c * f[0], c * f[1], c * f[2]];
+                    }
                 }
                 for a in 0..3 {
                     let vk = v[a] + dt * f[a] * inv_m;

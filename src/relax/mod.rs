@@ -56,7 +56,7 @@ pub const DEFAULT_MAX_ITERATIONS: u64 = 200_000;
 /// Iterations between trace rows.
 const ROW_EVERY: u64 = 100;
 /// Iterations between progress lines.
-const PROGRESS_EVERY: u64 = 2000;
+const PROGRESS_EVERY: u64 = 250;
 
 /// What relaxation is asked for.
 #[derive(Debug, Clone, Copy, PartialEq)]
