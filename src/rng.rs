@@ -93,9 +93,33 @@ impl CellStream {
 
 /// The visiting priority of a particle: a hash of its id, ties broken by the
 /// id itself, so the order is total and independent of memory layout.
+/// Smaller comes first.
 #[inline]
 pub fn priority(seed: u64, id: u64) -> (u64, u64) {
-    (mix(seed ^ salt::PRIORITY, id), id)
+    Priorities::new(seed).of(id)
+}
+
+/// [`priority`] with the seed's half of the hash done once.
+#[derive(Debug, Clone, Copy)]
+pub struct Priorities {
+    mixed_seed: u64,
+}
+
+impl Priorities {
+    pub fn new(seed: u64) -> Self {
+        Priorities {
+            mixed_seed: splitmix64(seed ^ salt::PRIORITY),
+        }
+    }
+
+    /// The priority of particle `id` (equal to `priority(seed, id)`).
+    #[inline]
+    pub fn of(&self, id: u64) -> (u64, u64) {
+        (
+            splitmix64(self.mixed_seed ^ id.rotate_left(32) ^ 0xD1B5_4A32_D192_ED03),
+            id,
+        )
+    }
 }
 
 #[cfg(test)]
@@ -111,6 +135,14 @@ mod tests {
         assert_eq!(draw(7, 42), draw(7, 42));
         assert_ne!(draw(7, 42), draw(8, 42));
         assert_ne!(draw(7, 42), draw(7, 43));
+    }
+
+    #[test]
+    fn priorities_match_the_plain_hash() {
+        let p = Priorities::new(77);
+        for id in [0, 1, 5 << 24, u64::MAX] {
+            assert_eq!(p.of(id), (mix(77 ^ salt::PRIORITY, id), id));
+        }
     }
 
     #[test]

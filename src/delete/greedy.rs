@@ -10,10 +10,11 @@ use super::{load, state, Context};
 pub fn run(ctx: &Context, states: &mut [u8]) -> u64 {
     let work = ctx.owned_where(|i| states[i] & state::DELETED == 0);
     ctx.decide(states, work, |i, s| {
+        let mine = ctx.priority(i);
         let mut waiting = false;
         let mut beaten = false;
         ctx.for_each_conflict(i, |j| {
-            if load(s, j) & state::DELETED == 0 && ctx.earlier(j, i) {
+            if load(s, j) & state::DELETED == 0 && ctx.priority(j) < mine {
                 if load(s, j) & state::DECIDED != 0 {
                     beaten = true;
                     return false;

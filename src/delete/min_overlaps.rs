@@ -68,6 +68,7 @@ pub fn run(
         let candidates = ctx.comm.sum_u64(work.len() as u64);
         if candidates > 0 {
             ctx.decide(states, work, |i, s| {
+                let mine = ctx.priority(i);
                 let mut present = 0;
                 let mut waiting = false;
                 ctx.for_each_conflict(i, |j| {
@@ -77,7 +78,7 @@ pub fn run(
                     }
                     present += 1;
                     if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE
-                        && ctx.earlier(j, i)
+                        && ctx.priority(j) < mine
                     {
                         waiting = true;
                         return false;

@@ -48,6 +48,7 @@ pub struct Context<'a> {
     pub threshold: f64,
     /// Seed of the visiting priority.
     pub seed: u64,
+    priorities: rng::Priorities,
 }
 
 impl<'a> Context<'a> {
@@ -65,14 +66,14 @@ impl<'a> Context<'a> {
             cell_of: particles.cell_of_each(),
             threshold,
             seed,
+            priorities: rng::Priorities::new(seed),
         }
     }
 
-    /// True when particle `j` comes before particle `i` in the visiting order.
+    /// The visiting priority of particle `i` (smaller comes first).
     #[inline]
-    pub fn earlier(&self, j: usize, i: usize) -> bool {
-        let p = self.particles;
-        rng::priority(self.seed, p.id[j]) < rng::priority(self.seed, p.id[i])
+    pub fn priority(&self, i: usize) -> (u64, u64) {
+        self.priorities.of(self.particles.id[i])
     }
 
     /// Calls `f(j)` for every other held particle `j` that overlaps `i` by

@@ -7,7 +7,6 @@
 
 use super::{state, Context};
 use crate::ghost;
-use crate::rng;
 use rayon::prelude::*;
 
 fn undecided(s: u8) -> bool {
@@ -27,7 +26,7 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
     }
     let mut degree = vec![0u32; n];
     let mut work = ctx.owned_where(|i| undecided(states[i]));
-    let key = |i: usize, degree: &[u32]| (degree[i], rng::priority(ctx.seed, ctx.particles.id[i]));
+    let key = |i: usize, degree: &[u32]| (degree[i], ctx.priority(i));
     let mut round = 0;
     loop {
         round += 1;

@@ -1,6 +1,6 @@
 //! FIRE 2.0 (Guénolé et al., Comput. Mater. Sci. 175, 109584, 2020) with a
-//! semi-implicit Euler step, a per-particle step cap, and walls as
-//! projections.
+//! semi-implicit Euler step, a per-particle step cap, a light velocity
+//! damping, and walls as projections.
 //!
 //! FIRE steers by three global sums: the power `P = F . v` and the norms
 //! `|F|`, `|v|` (mass-weighted, see [`mass`]). Float sums over ranks would
@@ -27,20 +27,27 @@ const F_INC: f64 = 1.1;
 const F_DEC: f64 = 0.5;
 const ALPHA_START: f64 = 0.25;
 const F_ALPHA: f64 = 0.99;
+/// Velocity damping per step on top of FIRE's mixing. Global FIRE on many
+/// particles almost never sees a negative power, so without it the kinetic
+/// energy of the first, violent steps only leaves through the step cap.
+const DAMPING: f64 = 0.01;
 
 /// The inertia of a particle of radius `r` (the smallest have 1). A large
-/// sphere among small ones has many contacts; a mass growing like the
-/// surface keeps its frequency near the small ones', so one time step
-/// suits all.
+/// sphere among small ones has up to about `2 (1 + r / r_min)^2` contacts;
+/// a mass growing like that (beyond the 12 contacts of equal spheres) keeps
+/// its frequency near the small ones', so one time step suits all sizes.
+/// (Heavier large spheres, e.g. `m ~ r^2`, rearrange more slowly: measured
+/// 1.6 times more iterations at 0.65 with radii uniform in 0.5-1.5.)
 #[inline]
 pub(super) fn mass(r: f64, r_min: f64) -> f64 {
-    let s = r / r_min;
-    s * s
+    let s = 1.0 + r / r_min;
+    (s * s / 8.0).max(1.0)
 }
 
 /// The integrator's global state (the same on every rank).
 #[derive(Debug, Clone)]
 pub(super) struct Fire {
+    /// Current time step.
     pub dt: f64,
     alpha: f64,
     /// Consecutive steps with positive power.
@@ -70,8 +77,8 @@ impl Fire {
         let bits = 64 - n_global.max(1).leading_zeros();
         let k = 62 - bits as i32;
         Fire {
-            dt: super::tune("DT_START", DT_START),
-            alpha: super::tune("ALPHA_START", ALPHA_START),
+            dt: DT_START,
+            alpha: ALPHA_START,
             n_positive: 0,
             steps: 0,
             one: 2f64.powi(k),
@@ -124,20 +131,19 @@ impl Fire {
         local: &Overlaps,
     ) -> u64 {
         let mut s = self.sums(comm, work, local);
+        // Power not positive: half a step back, stop, and go on more slowly.
         let back = s.power <= 0.0;
         if !back {
             self.n_positive += 1;
             if self.n_positive > N_DELAY {
-                self.dt =
-                    (self.dt * super::tune("F_INC", F_INC)).min(super::tune("DT_MAX", DT_MAX));
-                self.alpha *= super::tune("F_ALPHA", F_ALPHA);
+                self.dt = (self.dt * F_INC).min(DT_MAX);
+                self.alpha *= F_ALPHA;
             }
         } else {
             self.n_positive = 0;
             if self.steps >= N_DELAY {
-                self.dt =
-                    (self.dt * super::tune("F_DEC", F_DEC)).max(super::tune("DT_MIN", DT_MIN));
-                self.alpha = super::tune("ALPHA_START", ALPHA_START);
+                self.dt = (self.dt * F_DEC).max(DT_MIN);
+                self.alpha = ALPHA_START;
             }
             s.power = 0.0;
             s.vel2 = 0.0;
@@ -151,14 +157,13 @@ impl Fire {
         } else {
             0.0
         };
-        let keep = 1.0 - self.alpha;
+        let keep = (1.0 - self.alpha) * (1.0 - DAMPING);
         let grid = &plan.grid;
         let hi: [f64; 3] = [0, 1, 2].map(|a| grid.lo[a] + grid.len[a]);
         let o = work.owned.start;
         let owned = work.owned.clone();
         let step = geo.step;
         let inv_mass = &work.inv_mass;
-        let local = super::tune("LOCAL", 0.0);
         work.pos[owned]
             .par_iter_mut()
             .zip(work.vel.par_iter_mut())
@@ -176,16 +181,7 @@ impl Fire {
                     }
                     *v = [0.0; 3];
                 }
-                if local > 0.0 {
-                    let pv = v[0] * f[0] + v[1] * f[1] + v[2] * f[2];
-                    if pv < 0.0 {
-                        *v = [0.0; 3];
-                    } else if local > 1.0 {
-                        let f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2];
-                        let c = if f2 > 0.0 { pv / f2 } else { 0.0 };
-                        *v = [c * f[0], c * f[1], c * f[2]];
-                    }
-                }
+                // Kick, mix towards the force, damp; then the step, capped.
                 for a in 0..3 {
                     let vk = v[a] + dt * f[a] * inv_m;
                     v[a] = keep * vk + mix * f[a] * inv_m;
@@ -200,6 +196,8 @@ impl Fire {
                         v[a] *= s;
                     }
                 }
+                // Periodic axes wrap into [lo, hi); walls hold the sphere
+                // inside (and stop its motion into the wall).
                 for a in 0..3 {
                     p[a] += d[a];
                     if grid.periodic[a] {

@@ -34,6 +34,7 @@ impl NeighbourList {
 
     /// The raw rows (benchmarks).
     #[cfg(test)]
+    #[allow(dead_code)]
     pub(super) fn raw(&self) -> (&[usize], &[u32]) {
         (&self.start, &self.idx)
     }
@@ -45,6 +46,72 @@ impl NeighbourList {
     }
 }
 
+/// The minimum-image separation of `CellGrid::delta`, bit for bit, written
+/// with selects instead of branches so that loops over it vectorise and do
+/// not mispredict.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct MinImage {
+    len: [f64; 3],
+    half: [f64; 3],
+    periodic: [bool; 3],
+}
+
+impl MinImage {
+    pub(super) fn new(grid: &crate::grid::CellGrid) -> Self {
+        MinImage {
+            len: grid.len,
+            half: grid.len.map(|l| 0.5 * l),
+            periodic: grid.periodic,
+        }
+    }
+
+    /// `b - a` under the minimum-image convention on periodic axes.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // four arrays indexed by axis
+    pub(super) fn delta(&self, a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+        let mut d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        for k in 0..3 {
+            let (x, l, h) = (d[k], self.len[k], self.half[k]);
+            let down = if self.periodic[k] && x > h { l } else { 0.0 };
+            let up = if self.periodic[k] && x < -h { l } else { 0.0 };
+            d[k] = x - down + up;
+        }
+        d
+    }
+}
+
+/// Candidate columns: centre, reach (inflated radius plus skin), index.
+#[derive(Default)]
+struct Near {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    reach: Vec<f64>,
+    j: Vec<u32>,
+}
+
+impl Near {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.reach.clear();
+        self.j.clear();
+    }
+
+    fn push(&mut self, p: [f64; 3], reach: f64, j: u32) {
+        self.x.push(p[0]);
+        self.y.push(p[1]);
+        self.z.push(p[2]);
+        self.reach.push(reach);
+        self.j.push(j);
+    }
+
+    fn len(&self) -> usize {
+        self.j.len()
+    }
+}
+
 /// Builds the list from exactly binned positions.
 pub(super) fn build_list(
     plan: &Plan,
@@ -52,36 +119,87 @@ pub(super) fn build_list(
     pos: &[[f64; 3]],
     geo: &Geometry,
 ) -> NeighbourList {
+    match &particles.radius {
+        Radii::Uniform(r) => {
+            let r = *r;
+            build_list_with(plan, particles, pos, geo, move |_| r)
+        }
+        Radii::PerParticle(v) => build_list_with(plan, particles, pos, geo, |i| v[i]),
+    }
+}
+
+#[allow(clippy::needless_range_loop)] // particle indices address several columns
+fn build_list_with(
+    plan: &Plan,
+    particles: &Particles,
+    pos: &[[f64; 3]],
+    geo: &Geometry,
+    radius: impl Fn(usize) -> f64 + Sync,
+) -> NeighbourList {
     let cells = plan.owned_cells();
-    let grid = &plan.grid;
-    // Chunks of whole cells; the concatenation is in cell order whatever
-    // the chunking.
-    let per_chunk = (cells.len() / (64 * rayon::current_num_threads().max(1))).max(16);
-    let chunks: Vec<std::ops::Range<usize>> = (cells.start..cells.end)
-        .step_by(per_chunk)
-        .map(|c| c..(c + per_chunk).min(cells.end))
-        .collect();
-    let parts: Vec<(Vec<u32>, Vec<u32>)> = chunks
+    let image = MinImage::new(&plan.grid);
+    let inflate = geo.inflate;
+    // Work items of about `grain` particles: runs of whole cells, or part of
+    // one crowded cell (a few huge spheres make cells of thousands). The
+    // concatenation is in cell and store order whatever the split.
+    let owned = particles.cells(cells.clone());
+    let grain = (owned.len() / (64 * rayon::current_num_threads().max(1))).clamp(64, 1024);
+    let mut items: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)> = Vec::new();
+    let mut first = cells.start;
+    for c in cells.clone() {
+        let cell = particles.cell(c);
+        if cell.len() > grain {
+            if first < c {
+                items.push((first..c, particles.cells(first..c)));
+            }
+            for s in cell.clone().step_by(grain) {
+                items.push((c..c + 1, s..(s + grain).min(cell.end)));
+            }
+            first = c + 1;
+        } else if particles.cells(first..c + 1).len() >= grain {
+            items.push((first..c + 1, particles.cells(first..c + 1)));
+            first = c + 1;
+        }
+    }
+    if first < cells.end {
+        items.push((first..cells.end, particles.cells(first..cells.end)));
+    }
+    let parts: Vec<(Vec<u32>, Vec<u32>)> = items
         .into_par_iter()
-        .map(|range| {
+        .map(|(range, members)| {
             let mut counts = Vec::new();
-            let mut idx = Vec::new();
+            let mut idx: Vec<u32> = Vec::new();
+            // The candidates of one cell's neighbourhood, gathered once for
+            // all the particles of the cell, as columns so that the distance
+            // test vectorises.
+            let mut near = Near::default();
+            let mut keep: Vec<bool> = Vec::new();
             for c in range {
-                let nb = plan.neighbour_cells(c);
-                for i in particles.cell(c) {
-                    let (pi, ri) = (pos[i], particles.r(i));
-                    let before = idx.len();
-                    for &nc in nb.as_slice() {
-                        for j in particles.cell(nc as usize) {
-                            if j == i {
-                                continue;
-                            }
-                            let reach = (ri + particles.r(j)) * geo.inflate + 2.0 * geo.skin;
-                            if grid.distance2(&pi, &pos[j]) < reach * reach {
-                                idx.push(j as u32);
-                            }
-                        }
+                near.clear();
+                for &nc in plan.neighbour_cells(c).as_slice() {
+                    for j in particles.cell(nc as usize) {
+                        let rj = radius(j);
+                        near.push(pos[j], rj * inflate + geo.skin(rj), j as u32);
                     }
+                }
+                keep.resize(near.len(), false);
+                let cell = particles.cell(c);
+                for i in cell.start.max(members.start)..cell.end.min(members.end) {
+                    let pi = pos[i];
+                    let ri = radius(i) * inflate + geo.skin(radius(i));
+                    for (q, k) in keep.iter_mut().enumerate() {
+                        let d = image.delta(&pi, &[near.x[q], near.y[q], near.z[q]]);
+                        let reach = ri + near.reach[q];
+                        *k = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < reach * reach;
+                    }
+                    let before = idx.len();
+                    idx.extend(
+                        near.j
+                            .iter()
+                            .zip(&keep)
+                            .filter(|&(&j, &k)| k & (j as usize != i))
+                            .map(|(&j, _)| j),
+                    );
                     counts.push((idx.len() - before) as u32);
                 }
             }
@@ -157,19 +275,31 @@ pub(super) fn forces(
     geo: &Geometry,
     seed: u64,
 ) -> Overlaps {
-    match &particles.radius {
-        Radii::Uniform(r) => {
+    match (&particles.radius, work.sparse) {
+        (Radii::Uniform(r), false) => {
             let r = *r;
-            forces_with::<true>(plan, particles, work, geo, seed, move |_| r)
+            forces_with::<true, false>(plan, particles, work, geo, seed, move |_| r)
         }
-        Radii::PerParticle(v) => forces_with::<false>(plan, particles, work, geo, seed, |i| v[i]),
+        (Radii::Uniform(r), true) => {
+            let r = *r;
+            forces_with::<true, true>(plan, particles, work, geo, seed, move |_| r)
+        }
+        (Radii::PerParticle(v), false) => {
+            forces_with::<false, false>(plan, particles, work, geo, seed, |i| v[i])
+        }
+        (Radii::PerParticle(v), true) => {
+            forces_with::<false, true>(plan, particles, work, geo, seed, |i| v[i])
+        }
     }
 }
 
 /// [`forces`] with the radius of held particle `i` given by `radius(i)`;
 /// `MONO` when that is one constant (the largest real overlap is then the
-/// smallest distance's, so the loop needs no division for it).
-fn forces_with<const MONO: bool>(
+/// smallest distance's, so the loop needs no division for it). `SPARSE`
+/// skips the candidates that do not touch with a branch: the better choice
+/// once few touch. Both give the same result (a candidate that does not
+/// touch adds zeros), and the choice is global anyway.
+fn forces_with<const MONO: bool, const SPARSE: bool>(
     plan: &Plan,
     particles: &Particles,
     work: &mut Work,
@@ -177,7 +307,7 @@ fn forces_with<const MONO: bool>(
     seed: u64,
     radius: impl Fn(usize) -> f64 + Sync,
 ) -> Overlaps {
-    let grid = &plan.grid;
+    let image = MinImage::new(&plan.grid);
     let owned = work.owned.clone();
     let n = owned.len();
     work.force.resize(n, [0.0; 3]);
@@ -204,10 +334,13 @@ fn forces_with<const MONO: bool>(
             for &j in list.of(k) {
                 let j = j as usize;
                 let rj = radius(j);
-                let d = grid.delta(&pos[j], &pi);
+                let d = image.delta(&pos[j], &pi);
                 let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 let sum = ri + rj;
                 let contact = sum * inflate;
+                if SPARSE && d2 >= contact * contact {
+                    continue;
+                }
                 let dist = d2.sqrt();
                 let s = if d2 < contact * contact {
                     contact / dist - 1.0
@@ -233,7 +366,7 @@ fn forces_with<const MONO: bool>(
                 for &j in list.of(k) {
                     let j = j as usize;
                     let contact = (ri + radius(j)) * inflate;
-                    let d = grid.delta(&pos[j], &pi);
+                    let d = image.delta(&pos[j], &pi);
                     let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                     if d2 >= contact * contact {
                         continue;

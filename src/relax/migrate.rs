@@ -48,16 +48,26 @@ impl Record {
     }
 }
 
-/// Largest distance an owned particle moved since it was binned.
-pub(super) fn max_drift(plan: &Plan, work: &Work) -> f64 {
+/// Largest drift of an owned particle since it was binned, relative to
+/// its allowed drift (`> 1`: the lists may miss a pair; `0`: nothing moved).
+pub(super) fn max_drift(plan: &Plan, particles: &Particles, work: &Work, geo: &Geometry) -> f64 {
     let o = work.owned.start;
     work.anchor
         .par_iter()
         .enumerate()
         .with_min_len(4096)
-        .map(|(k, a)| plan.grid.distance2(a, &work.pos[o + k]))
+        .map(|(k, a)| {
+            let d2 = plan.grid.distance2(a, &work.pos[o + k]);
+            let s = geo.skin(particles.r(o + k));
+            if d2 == 0.0 {
+                0.0
+            } else if s > 0.0 {
+                d2.sqrt() / s
+            } else {
+                f64::INFINITY
+            }
+        })
         .reduce(|| 0.0, f64::max)
-        .sqrt()
 }
 
 /// Where an owned particle goes: a local owned cell, or a neighbour rank.
@@ -106,66 +116,122 @@ pub(super) fn rebin(
             panic!("relax: a particle moved more than one cell plane between re-bins")
         }
     };
-    let records: Vec<(Destination, Record)> = (0..work.vel.len())
+    // Destination of every owned particle: a local cell, or a neighbour.
+    const LOWER: u32 = u32::MAX - 1;
+    const UPPER: u32 = u32::MAX;
+    let n = work.vel.len();
+    let dest: Vec<u32> = (0..n)
         .into_par_iter()
         .with_min_len(4096)
-        .map(|k| {
-            let i = o + k;
-            let rec = Record {
-                id: particles.id[i],
-                pos: work.pos[i],
-                vel: work.vel[k],
-                r: particles.r(i),
-            };
-            (destination(&rec.pos), rec)
+        .map(|k| match destination(&work.pos[o + k]) {
+            Destination::Cell(c) => c,
+            Destination::Lower => LOWER,
+            Destination::Upper => UPPER,
         })
         .collect();
-    let mut outgoing = NeighbourMessages::default();
-    let mut staying: Vec<(u32, u64, Record)> = Vec::with_capacity(records.len());
-    for (dest, rec) in records {
-        match dest {
-            Destination::Cell(c) => staying.push((c, rec.id, rec)),
-            Destination::Lower => rec.put(per_particle, &mut outgoing.lower),
-            Destination::Upper => rec.put(per_particle, &mut outgoing.upper),
-        }
-    }
+    let record = |k: usize| Record {
+        id: particles.id[o + k],
+        pos: work.pos[o + k],
+        vel: work.vel[k],
+        r: particles.r(o + k),
+    };
+    let mut arrived: Vec<(u32, Record)> = Vec::new();
     if plan.lower_rank.is_some() || plan.upper_rank.is_some() {
+        let mut outgoing = NeighbourMessages::default();
+        for (k, &d) in dest.iter().enumerate() {
+            match d {
+                LOWER => record(k).put(per_particle, &mut outgoing.lower),
+                UPPER => record(k).put(per_particle, &mut outgoing.upper),
+                _ => {}
+            }
+        }
         let received = comm.exchange_with_neighbours(plan.lower_rank, plan.upper_rank, outgoing);
         let size = Record::size(per_particle);
         for bytes in [&received.lower, &received.upper] {
             for chunk in bytes.chunks_exact(size) {
                 let rec = Record::get(chunk, per_particle, uniform.unwrap_or(0.0));
                 match destination(&rec.pos) {
-                    Destination::Cell(c) => staying.push((c, rec.id, rec)),
+                    Destination::Cell(c) => arrived.push((c, rec)),
                     _ => panic!("relax: a migrated particle does not belong to its new rank"),
                 }
             }
         }
     } else {
-        assert!(outgoing.lower.is_empty() && outgoing.upper.is_empty());
+        assert!(
+            dest.iter().all(|&d| d < LOWER),
+            "a lone rank owns every plane"
+        );
     }
-    staying.par_sort_unstable_by_key(|e| (e.0, e.1));
+
+    // Counting sort by cell (sources: owned `k < n`, arrived `n + m`), then
+    // by id within each cell.
+    let cells = plan.local_cells();
+    let mut start = vec![0u32; cells + 1];
+    for &d in dest.iter().filter(|&&d| d < LOWER) {
+        start[d as usize + 1] += 1;
+    }
+    for (c, _) in &arrived {
+        start[*c as usize + 1] += 1;
+    }
+    for c in 0..cells {
+        start[c + 1] += start[c];
+    }
+    let total = start[cells] as usize;
+    let mut order = vec![0u32; total];
+    let mut next = start.clone();
+    let sources = dest
+        .iter()
+        .enumerate()
+        .filter(|(_, &d)| d < LOWER)
+        .map(|(k, &d)| (d, k as u32))
+        .chain(
+            arrived
+                .iter()
+                .enumerate()
+                .map(|(m, (c, _))| (*c, (n + m) as u32)),
+        );
+    for (c, src) in sources {
+        order[next[c as usize] as usize] = src;
+        next[c as usize] += 1;
+    }
+    let id_of = |src: u32| {
+        let src = src as usize;
+        if src < n {
+            particles.id[o + src]
+        } else {
+            arrived[src - n].1.id
+        }
+    };
+    for c in 0..cells {
+        let cell = &mut order[start[c] as usize..start[c + 1] as usize];
+        if cell.len() > 1 {
+            cell.sort_unstable_by_key(|&src| id_of(src));
+        }
+    }
+    let records: Vec<Record> = order
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&src| {
+            let src = src as usize;
+            if src < n {
+                record(src)
+            } else {
+                arrived[src - n].1
+            }
+        })
+        .collect();
+    drop(order);
 
     // The owned planes, halo planes empty, then fresh halos.
-    let cells = plan.local_cells();
     let mut store = Particles::empty(cells, uniform);
-    let mut counts = vec![0u32; cells];
-    for e in &staying {
-        counts[e.0 as usize] += 1;
-    }
-    let mut total = 0u32;
-    for (c, k) in counts.iter().enumerate() {
-        store.cell_start[c] = total;
-        total += k;
-    }
-    store.cell_start[cells] = total;
-    store.position = staying.iter().map(|e| e.2.pos).collect();
-    store.id = staying.iter().map(|e| e.1).collect();
+    store.cell_start = start;
+    store.position = records.par_iter().map(|e| e.pos).collect();
+    store.id = records.par_iter().map(|e| e.id).collect();
     if let Radii::PerParticle(v) = &mut store.radius {
-        *v = staying.iter().map(|e| e.2.r).collect();
+        *v = records.par_iter().map(|e| e.r).collect();
     }
-    let vel: Vec<[f64; 3]> = staying.iter().map(|e| e.2.vel).collect();
-    drop(staying);
+    let vel: Vec<[f64; 3]> = records.par_iter().map(|e| e.vel).collect();
+    drop(records);
     ghost::rebuild_halo(plan, comm, &mut store);
     *particles = store;
     work.owned = particles.owned(plan);

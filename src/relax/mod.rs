@@ -56,7 +56,7 @@ pub const DEFAULT_MAX_ITERATIONS: u64 = 200_000;
 /// Iterations between trace rows.
 const ROW_EVERY: u64 = 100;
 /// Iterations between progress lines.
-const PROGRESS_EVERY: u64 = 250;
+const PROGRESS_EVERY: u64 = 1000;
 
 /// What relaxation is asked for.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +88,10 @@ pub struct RelaxOutcome {
     pub max_overlap: f64,
     /// True when `max_overlap < tolerance`.
     pub converged: bool,
+    /// True when relaxation stopped early, before `max_iterations`, because
+    /// neither the largest overlap nor the number of overlapping pairs had
+    /// fallen for many iterations (a jammed packing: lower the target).
+    pub stalled: bool,
 }
 
 /// The lengths relaxation works with (global, the same on every rank).
@@ -95,20 +99,15 @@ pub struct RelaxOutcome {
 struct Geometry {
     /// The energy sees radii `r * inflate`.
     inflate: f64,
-    /// Largest drift from the binned position before a re-bin.
+    /// A particle of radius `r` may drift `min(skin * r, skin_cap)` from
+    /// where it was binned before the lists must be rebuilt.
     skin: f64,
+    /// The room the cells leave for drift (half of it per partner).
+    skin_cap: f64,
     /// Smallest radius (masses are relative to it).
     r_min: f64,
     /// Largest step of a particle in one iteration is `step * r`.
     step: f64,
-}
-
-/// TEMPORARY tuning hook: `PACKGEN_RELAX_<NAME>` overrides a constant.
-pub(crate) fn tune(name: &str, default: f64) -> f64 {
-    std::env::var(format!("PACKGEN_RELAX_{name}"))
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
 }
 
 /// Inflation of the radii the energy sees, relative (the real spheres end
@@ -116,8 +115,19 @@ pub(crate) fn tune(name: &str, default: f64) -> f64 {
 const INFLATE: f64 = 1e-3;
 /// Largest step per iteration, relative to the particle's radius.
 const STEP: f64 = 0.1;
+/// Drift allowed between list rebuilds, relative to the particle's radius:
+/// larger means fewer rebuilds but longer lists. Relative to each
+/// particle's own size, so that wide size ratios keep short lists for the
+/// small spheres.
+const SKIN: f64 = 0.2;
 
 impl Geometry {
+    /// The drift allowed to a particle of radius `r`.
+    #[inline]
+    fn skin(&self, r: f64) -> f64 {
+        (self.skin * r).min(self.skin_cap)
+    }
+
     fn new(plan: &Plan, r_min: f64, r_max: f64) -> Self {
         let g = &plan.grid;
         // Along an axis of at most two cells (three, periodic) every cell
@@ -130,19 +140,14 @@ impl Geometry {
         // drift of both partners of a pair must fit in it.
         let d_max = 2.0 * r_max;
         let room = (h - d_max).max(0.0);
-        let inflate = tune("INFLATE", INFLATE).min(0.25 * room / d_max);
+        let inflate = INFLATE.min(0.25 * room / d_max);
         let room = (h - d_max * (1.0 + inflate)).max(0.0);
-        // Skin for the Verlet lists: larger means fewer re-bins but longer
-        // lists. Scale with the mean-ish size, not the largest, so that wide
-        // size ratios keep short lists for the small spheres.
-        let skin = (0.5 * room)
-            .min(0.4 * (r_min * r_max).sqrt())
-            .min(0.2 * r_max);
         Geometry {
             inflate: 1.0 + inflate,
-            skin,
+            skin: SKIN,
+            skin_cap: 0.5 * room,
             r_min,
-            step: tune("STEP", STEP),
+            step: STEP,
         }
     }
 }
@@ -166,6 +171,8 @@ struct Work {
     anchor: Vec<[f64; 3]>,
     /// Neighbour candidates of the owned particles.
     list: forces::NeighbourList,
+    /// Few candidates touch: the force loop branches past the others.
+    sparse: bool,
 }
 
 /// Relaxes `particles` (owned particles and, on several ranks, their halo
@@ -198,11 +205,10 @@ pub fn relax(
             iterations: 0,
             max_overlap: 0.0,
             converged: true,
+            stalled: false,
         };
     }
     let geo = Geometry::new(plan, r_min, r_max);
-    let prof = std::env::var("PACKGEN_RELAX_PROFILE").is_ok();
-    let mut tt = [0.0f64; 4];
     let mut work = Work {
         pos: Vec::new(),
         owned: owned.clone(),
@@ -212,74 +218,62 @@ pub fn relax(
         inv_mass: Vec::new(),
         anchor: Vec::new(),
         list: forces::NeighbourList::default(),
+        sparse: false,
     };
-    // Bin exactly and sort by (cell, id) whatever the input's state.
+    // Bin exactly and sort by (cell, id) whatever the input's state, and
+    // bring the halos up to date.
     migrate::rebin(plan, comm, particles, &mut work, &geo);
     let mut fire = fire::Fire::new(n_global);
     let mut rebins = 1u64;
     let mut iteration = 0u64;
     let mut moved = 0u64;
+    let mut stall = Stall::default();
     let mut stats = forces::forces(plan, particles, &mut work, &geo, params.seed);
     let mut max_overlap = comm.max_f64(stats.max_overlap);
-    let row = |clock: &mut StageClock, stats: &forces::Overlaps, max_overlap: f64, moved: u64| {
-        clock.row(
-            n_global,
-            packing_fraction,
-            comm.sum_u64(stats.pairs),
-            max_overlap,
-            comm.sum_u64(moved),
-        );
-    };
-    loop {
-        let done = max_overlap < params.tolerance || iteration >= params.max_iterations;
-        if iteration % ROW_EVERY == 0 || done {
-            row(clock, &stats, max_overlap, moved);
-        }
-        if iteration % PROGRESS_EVERY == 0 || done {
+    let stalled = loop {
+        let converged = max_overlap < params.tolerance;
+        let out_of_time = iteration >= params.max_iterations;
+        let row_due = iteration % ROW_EVERY == 0;
+        let mut stalled = false;
+        if row_due || converged || out_of_time {
             let pairs = comm.sum_u64(stats.pairs);
-            progress(&format!(
-                "relax: iteration {iteration:>7}: max overlap {max_overlap:.3e}, {pairs} overlapping pairs, dt {:.3}, {rebins} re-bins, {:.2} s",
-                fire.dt,
-                clock.elapsed()
-            ));
+            clock.row(
+                n_global,
+                packing_fraction,
+                pairs,
+                max_overlap,
+                comm.sum_u64(moved),
+            );
+            stalled = row_due && stall.check(iteration, max_overlap, pairs);
+            // Fewer overlapping pairs than particles: about one candidate
+            // in five touches.
+            work.sparse = pairs < n_global && std::env::var("NOSPARSE").is_err();
+            let done = converged || out_of_time || stalled;
+            if iteration % PROGRESS_EVERY == 0 || done {
+                progress(&format!(
+                    "relax: iteration {iteration}: max overlap {max_overlap:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {rebins} re-bins, {:.2} s{}",
+                    fire.dt,
+                    clock.elapsed(),
+                    if stalled { " (no progress: stopped)" } else { "" }
+                ));
+            }
         }
-        if done {
-            break;
+        if converged || out_of_time || stalled {
+            break stalled;
         }
-        let t = std::time::Instant::now();
         moved = fire.step(plan, comm, particles, &mut work, &geo, &stats);
         iteration += 1;
-        tt[0] += t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        let drift = comm.max_f64(migrate::max_drift(plan, &work));
-        tt[1] += t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        if drift > geo.skin {
+        if comm.max_f64(migrate::max_drift(plan, particles, &work, &geo)) > 1.0 {
             migrate::rebin(plan, comm, particles, &mut work, &geo);
             rebins += 1;
         } else {
             ghost::refresh_halo(plan, comm, particles, &mut work.pos);
         }
-        tt[2] += t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
         stats = forces::forces(plan, particles, &mut work, &geo, params.seed);
-        tt[3] += t.elapsed().as_secs_f64();
-        if prof && iteration % 50 == 0 {
-            eprintln!(
-                "prof: step {:.3} drift {:.3} rebin {:.3} forces {:.3}; list {} geo {:?}",
-                tt[0],
-                tt[1],
-                tt[2],
-                tt[3],
-                work.list.entries(),
-                geo
-            );
-        }
         max_overlap = comm.max_f64(stats.max_overlap);
-    }
+    };
     // Leave every particle in the cell its centre lies in.
-    let drift = comm.max_f64(migrate::max_drift(plan, &work));
-    if drift > 0.0 {
+    if comm.max_f64(migrate::max_drift(plan, particles, &work, &geo)) > 0.0 {
         migrate::rebin(plan, comm, particles, &mut work, &geo);
     }
     particles.position = std::mem::take(&mut work.pos);
@@ -287,5 +281,49 @@ pub fn relax(
         iterations: iteration,
         max_overlap,
         converged: max_overlap < params.tolerance,
+        stalled,
+    }
+}
+
+/// Iterations without progress after which relaxation stops: at least this,
+/// and at least a quarter of the iterations so far.
+const STALL_WINDOW: u64 = 20_000;
+
+/// Watches for progress: the largest overlap or the number of overlapping
+/// pairs falling by a tenth. A packing jammed above the density these
+/// spheres can reach keeps both on a plateau for ever.
+#[derive(Debug)]
+struct Stall {
+    best_overlap: f64,
+    best_pairs: u64,
+    since: u64,
+}
+
+impl Default for Stall {
+    fn default() -> Self {
+        Stall {
+            best_overlap: f64::INFINITY,
+            best_pairs: u64::MAX,
+            since: 0,
+        }
+    }
+}
+
+impl Stall {
+    /// Records the figures of `iteration`; true when progress has stopped.
+    fn check(&mut self, iteration: u64, max_overlap: f64, pairs: u64) -> bool {
+        let mut better = false;
+        if max_overlap < 0.9 * self.best_overlap {
+            self.best_overlap = max_overlap;
+            better = true;
+        }
+        if (pairs as f64) < 0.9 * self.best_pairs as f64 {
+            self.best_pairs = pairs;
+            better = true;
+        }
+        if better {
+            self.since = iteration;
+        }
+        iteration - self.since >= STALL_WINDOW.max(iteration / 4)
     }
 }

@@ -1,5 +1,6 @@
 //! Relaxation on one process: the targets converge, walls contain, periodic
-//! axes wrap, thread count does not matter, and awkward scenes stay stable.
+//! axes wrap, the thread count does not matter, and awkward scenes stay
+//! stable. (Rank-count independence needs mpirun: tests/integration.)
 
 use super::*;
 use crate::comm::Local;
@@ -11,12 +12,12 @@ use crate::psd::SizeDistribution;
 
 /// A scene placed at the count `target` needs, as run.rs does: insertion a
 /// little above the target, random deletion down to it.
-pub(super) struct Setup {
-    pub plan: Plan,
-    pub particles: Particles,
+struct Setup {
+    plan: Plan,
+    particles: Particles,
 }
 
-pub(super) fn place(
+fn place(
     origin: [f64; 3],
     box_len: [f64; 3],
     periodic: [bool; 3],
@@ -38,7 +39,7 @@ pub(super) fn place(
     let params = InsertParams {
         seed,
         sizes: &sizes,
-        insertion_fraction: target * 1.05,
+        insertion_fraction: target * 1.1,
     };
     let mut particles = insert(&plan, &params);
     let mut states = vec![0u8; particles.len()];
@@ -56,40 +57,47 @@ pub(super) fn place(
     Setup { plan, particles }
 }
 
-fn params(max_iterations: u64) -> RelaxParams {
-    RelaxParams {
+fn run(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
+    let mut clock = StageClock::start("relax");
+    let params = RelaxParams {
         tolerance: DEFAULT_TOLERANCE,
         max_iterations,
         seed: 7,
-    }
-}
-
-/// Relaxes and checks: converged, no overlap beyond the tolerance by the
-/// independent measure, every centre in its cell, sorted by (cell, id),
-/// inside the walls and wrapped on periodic axes.
-fn relax_and_check(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
-    let mut clock = StageClock::start("relax");
-    let before = measure::measure(&s.plan, &s.particles, &Local, |_| true);
+    };
     let t = std::time::Instant::now();
     let out = relax(
         &s.plan,
         &Local,
         &mut s.particles,
-        &params(max_iterations),
+        &params,
         &mut clock,
-        |line| eprintln!("{line}"),
+        |_| {},
     );
     eprintln!(
-        "{} particles, phi {:.4}: {out:?}, {:.2} s",
-        before.particles,
-        before.packing_fraction,
+        "{} particles: {out:?}, {:.2} s",
+        s.particles.len(),
         t.elapsed().as_secs_f64()
     );
-    assert!(out.converged, "{out:?}");
+    let mut trace = crate::trace::RunTrace::default();
+    clock.finish(&mut trace);
+    let rows = &trace.stages[0].rows;
+    assert!(!rows.is_empty());
+    assert_eq!(rows.last().unwrap().max_overlap, Some(out.max_overlap));
+    out
+}
+
+/// Relaxes, and checks convergence and the store (see [`check`]).
+fn relax_and_check(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
+    let before = measure::measure(&s.plan, &s.particles, &Local, |_| true);
+    let out = run(s, max_iterations);
+    assert!(out.converged && !out.stalled, "{out:?}");
     check(s, &before, out.max_overlap);
     out
 }
 
+/// No overlap beyond the tolerance by the independent measure, the same
+/// spheres, every centre in its cell, cells sorted by id, inside the walls
+/// and wrapped on periodic axes.
 fn check(s: &Setup, before: &measure::Stats, max_overlap: f64) {
     let (plan, p) = (&s.plan, &s.particles);
     let after = measure::measure(plan, p, &Local, |_| true);
@@ -127,7 +135,7 @@ fn monodisperse_periodic_063() {
 
 #[test]
 fn monodisperse_walls_060() {
-    let mut s = place([0.0; 3], [22.0; 3], [false; 3], "1", 0.60, 2);
+    let mut s = place([0.0; 3], [34.0; 3], [false; 3], "1", 0.60, 2);
     relax_and_check(&mut s, 100_000);
 }
 
@@ -138,244 +146,167 @@ fn polydisperse_uniform_periodic_065() {
 }
 
 #[test]
-#[ignore]
-fn bench_forces() {
-    let l: f64 = std::env::var("BENCH_L")
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(88.7);
-    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
-    let owned = s.particles.owned(&s.plan);
-    let r = 1.0;
-    let geo = Geometry::new(&s.plan, r, r);
-    let mut work = Work {
-        pos: Vec::new(),
-        owned: owned.clone(),
-        vel: vec![[0.0; 3]; owned.len()],
-        force: Vec::new(),
-        terms: Vec::new(),
-        inv_mass: Vec::new(),
-        anchor: Vec::new(),
-        list: forces::NeighbourList::default(),
+fn thread_count_does_not_change_a_bit() {
+    let relaxed = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut s = place(
+                [-3.0, 1.0, 2.0],
+                [30.0, 14.0, 12.0],
+                [true, false, true],
+                "uniform:0.4,1.0",
+                0.62,
+                4,
+            );
+            let out = run(&mut s, 100_000);
+            assert!(out.converged);
+            (out, s.particles)
+        })
     };
-    migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
-    let t = std::time::Instant::now();
-    let mut st = forces::Overlaps::default();
-    for _ in 0..20 {
-        st = forces::forces(&s.plan, &s.particles, &mut work, &geo, 1);
-    }
-    eprintln!(
-        "forces: {:.2} ms per call, {} entries",
-        t.elapsed().as_secs_f64() / 20.0 * 1e3,
-        work.list.entries()
-    );
-    if std::env::var("ONLY_FORCES").is_ok() {
-        let t = std::time::Instant::now();
-        for _ in 0..200 {
-            st = forces::forces(&s.plan, &s.particles, &mut work, &geo, 1);
-        }
-        eprintln!(
-            "forces: {:.2} ms per call",
-            t.elapsed().as_secs_f64() / 200.0 * 1e3
-        );
-        return;
-    }
-    let t = std::time::Instant::now();
-    for _ in 0..5 {
-        migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
-    }
-    eprintln!(
-        "rebin: {:.2} ms per call",
-        t.elapsed().as_secs_f64() / 5.0 * 1e3
-    );
-    let mut fire = fire::Fire::new(owned.len() as u64);
-    let t = std::time::Instant::now();
-    for _ in 0..20 {
-        fire.step(&s.plan, &Local, &s.particles, &mut work, &geo, &st);
-    }
-    eprintln!(
-        "step: {:.2} ms per call",
-        t.elapsed().as_secs_f64() / 20.0 * 1e3
-    );
+    let (a, pa) = relaxed(1);
+    let (b, pb) = relaxed(2);
+    assert_eq!(a, b);
+    assert_eq!(pa.id, pb.id);
+    let bits = |p: &Particles| -> Vec<[u64; 3]> {
+        p.position.iter().map(|x| x.map(f64::to_bits)).collect()
+    };
+    assert_eq!(bits(&pa), bits(&pb));
 }
 
 #[test]
-#[ignore]
-fn bench_calibrate() {
-    let g = CellGrid::new([0.0; 3], [88.7; 3], [true; 3], 2.4);
-    let n = 100_000;
+fn far_from_the_origin() {
+    let mut s = place(
+        [1e6, -1e6, 1e6],
+        [24.0; 3],
+        [true, true, false],
+        "1",
+        0.6,
+        5,
+    );
+    relax_and_check(&mut s, 100_000);
+}
+
+#[test]
+fn size_ratio_one_to_ten() {
+    let mut s = place([0.0; 3], [16.0; 3], [true; 3], "uniform:0.1,1.0", 0.62, 6);
+    relax_and_check(&mut s, 100_000);
+}
+
+#[test]
+fn a_few_spheres_half_the_box_wide() {
+    // Diameter 5.2 in a box of 12: one cell (or two) per axis.
+    let mut s = place(
+        [0.0; 3],
+        [12.0; 3],
+        [true; 3],
+        "discrete:0.5@0.998,2.6@0.002",
+        0.6,
+        7,
+    );
+    let big = (0..s.particles.len())
+        .filter(|&i| s.particles.r(i) > 2.0)
+        .count();
+    assert!(big >= 1, "the scene should hold a large sphere");
+    relax_and_check(&mut s, 100_000);
+}
+
+#[test]
+fn thin_boxes_a_few_diameters_high() {
+    // Three diameters high between walls, periodic across; then walls all
+    // round, two and a half diameters high.
+    let mut s = place(
+        [0.0; 3],
+        [40.0, 40.0, 6.0],
+        [true, true, false],
+        "1",
+        0.55,
+        8,
+    );
+    relax_and_check(&mut s, 100_000);
+    let mut s = place([0.0; 3], [30.0, 30.0, 5.0], [false; 3], "1", 0.45, 9);
+    relax_and_check(&mut s, 100_000);
+}
+
+#[test]
+fn tiny_spheres_in_a_long_box() {
+    // Radii 1e-4 of the box's long side (the narrow sides as narrow as a
+    // periodic box may be, to keep the count down).
+    let mut s = place([0.5; 3], [1.0, 4.4e-4, 4.4e-4], [true; 3], "1e-4", 0.5, 10);
+    relax_and_check(&mut s, 100_000);
+}
+
+#[test]
+fn coincident_centres_are_pushed_apart() {
+    let grid = CellGrid::new([0.0; 3], [8.0; 3], [true; 3], 2.0 * (1.0 + RELAX_SKIN));
+    let plan = Plan::new(grid, 0, 1).unwrap();
+    let spheres = [
+        ([4.0, 4.0, 4.0], 1.0, 1),
+        ([4.0, 4.0, 4.0], 1.0, 2),
+        ([4.0, 4.0, 4.0], 1.0, 3),
+    ];
+    let mut s = Setup {
+        particles: Particles::from_spheres(&plan, &spheres),
+        plan,
+    };
+    let before = measure::measure(&s.plan, &s.particles, &Local, |_| true);
+    let out = run(&mut s, 10_000);
+    assert!(out.converged);
+    check(&s, &before, out.max_overlap);
+}
+
+#[test]
+fn a_jammed_target_stops_without_blowing_up() {
+    // Far above random close packing: FIRE finds a jammed state and makes no
+    // more progress; relaxation must say so, with the overlaps bounded.
+    let mut s = place([0.0; 3], [12.0; 3], [true; 3], "1", 0.70, 11);
+    let out = run(&mut s, 60_000);
+    assert!(!out.converged && out.stalled, "{out:?}");
+    assert!(out.iterations < 60_000);
+    assert!(out.max_overlap < 0.2, "{out:?}");
+    let after = measure::measure(&s.plan, &s.particles, &Local, |_| true);
+    assert_eq!(after.max_overlap, out.max_overlap);
+}
+
+#[test]
+fn minimum_image_matches_the_grid_bit_for_bit() {
+    let g = CellGrid::new([-1.0, 0.0, 3.0], [10.0, 7.0, 5.0], [true, true, false], 1.0);
+    let image = forces::MinImage::new(&g);
     let mut st = crate::rng::CellStream::new(1, 2, 3);
-    let pos: Vec<[f64; 3]> = (0..n)
-        .map(|_| [0, 1, 2].map(|_| 88.7 * st.uniform()))
+    let mut pts: Vec<[f64; 3]> = (0..200)
+        .map(|_| [0, 1, 2].map(|a| g.lo[a] + g.len[a] * st.uniform()))
         .collect();
-    let idx: Vec<u32> = (0..10 * n)
-        .map(|k| ((k / 10 + (k % 10) * 37) % n) as u32)
-        .collect();
-    let t = std::time::Instant::now();
-    let mut acc = 0.0;
-    for _ in 0..20 {
-        for i in 0..n {
-            for &j in &idx[10 * i..10 * i + 10] {
-                let d2 = g.distance2(&pos[i], &pos[j as usize]);
-                if d2 < 4.0 {
-                    acc += d2.sqrt();
-                }
-            }
+    // Separations of exactly half a box and just around it.
+    pts.push([-1.0, 0.0, 3.0]);
+    pts.push([4.0, 3.5, 5.5]);
+    pts.push([4.0f64.next_up(), 3.5f64.next_down(), 5.5]);
+    for a in &pts {
+        for b in &pts {
+            let (x, y) = (image.delta(a, b), g.delta(a, b));
+            assert_eq!(x.map(f64::to_bits), y.map(f64::to_bits), "{a:?} {b:?}");
         }
     }
-    eprintln!(
-        "calibrate: {:.2} ns per pair ({acc})",
-        t.elapsed().as_secs_f64() / 20.0 / (10 * n) as f64 * 1e9
-    );
 }
 
 #[test]
-#[ignore]
-fn bench_kernel_variants() {
-    let l: f64 = std::env::var("BENCH_L")
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(88.7);
-    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
-    let owned = s.particles.owned(&s.plan);
-    let geo = Geometry::new(&s.plan, 1.0, 1.0);
-    let mut work = Work {
-        pos: Vec::new(),
-        owned: owned.clone(),
-        vel: vec![[0.0; 3]; owned.len()],
-        force: Vec::new(),
-        terms: Vec::new(),
-        inv_mass: Vec::new(),
-        anchor: Vec::new(),
-        list: forces::NeighbourList::default(),
-    };
-    migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
-    let (start, idx) = work.list.raw();
-    let pos = &work.pos;
-    let g = &s.plan.grid;
-    let n = owned.len();
-    let reps = 50;
-    let time = |name: &str, f: &dyn Fn() -> f64| {
-        let t = std::time::Instant::now();
-        let mut x = 0.0;
-        for _ in 0..reps {
-            x += f();
-        }
-        eprintln!(
-            "{name}: {:.2} ns per entry ({x:.3})",
-            t.elapsed().as_secs_f64() / reps as f64 * 1e9 / idx.len() as f64
-        );
-    };
-    time("delta only", &|| {
-        let mut tot = 0.0;
-        for k in 0..n {
-            let pi = pos[k];
-            for &j in &idx[start[k]..start[k + 1]] {
-                let d = g.delta(&pos[j as usize], &pi);
-                tot += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            }
-        }
-        tot
-    });
-    time("sqrt+div", &|| {
-        let mut tot = 0.0;
-        for k in 0..n {
-            let pi = pos[k];
-            let mut acc = [0.0; 3];
-            for &j in &idx[start[k]..start[k + 1]] {
-                let d = g.delta(&pos[j as usize], &pi);
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let dist = d2.sqrt();
-                let s = if d2 < 4.004 { 2.002 / dist - 1.0 } else { 0.0 };
-                acc[0] += s * d[0];
-                acc[1] += s * d[1];
-                acc[2] += s * d[2];
-            }
-            tot += acc[0] + acc[1] + acc[2];
-        }
-        tot
-    });
-    time("plain delta (no periodic)", &|| {
-        let mut tot = 0.0;
-        for k in 0..n {
-            let pi = pos[k];
-            let mut acc = [0.0; 3];
-            for &j in &idx[start[k]..start[k + 1]] {
-                let pj = pos[j as usize];
-                let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let dist = d2.sqrt();
-                let s = if d2 < 4.004 { 2.002 / dist - 1.0 } else { 0.0 };
-                acc[0] += s * d[0];
-                acc[1] += s * d[1];
-                acc[2] += s * d[2];
-            }
-            tot += acc[0] + acc[1] + acc[2];
-        }
-        tot
-    });
-}
-
-#[test]
-#[ignore]
-fn bench_kernel_local_delta() {
-    let l: f64 = std::env::var("BENCH_L")
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(88.7);
-    let mut s = place([0.0; 3], [l; 3], [true; 3], "1", 0.60, 1);
-    let owned = s.particles.owned(&s.plan);
-    let geo = Geometry::new(&s.plan, 1.0, 1.0);
-    let mut work = Work {
-        pos: Vec::new(),
-        owned: owned.clone(),
-        vel: vec![[0.0; 3]; owned.len()],
-        force: Vec::new(),
-        terms: Vec::new(),
-        inv_mass: Vec::new(),
-        anchor: Vec::new(),
-        list: forces::NeighbourList::default(),
-    };
-    migrate::rebin(&s.plan, &Local, &mut s.particles, &mut work, &geo);
-    let (start, idx) = work.list.raw();
-    let pos = &work.pos;
-    let g = &s.plan.grid;
-    let n = owned.len();
-    let reps = 50;
-    let per = g.periodic;
-    let len = g.len;
-    let half = [0.5 * len[0], 0.5 * len[1], 0.5 * len[2]];
-    #[inline(always)]
-    fn mi(d: f64, p: bool, l: f64, h: f64) -> f64 {
-        if p {
-            if d > h {
-                d - l
-            } else if d < -h {
-                d + l
-            } else {
-                d
-            }
-        } else {
-            d
-        }
+fn wrap_lands_in_the_half_open_box() {
+    let (lo, len) = (1e6f64, 24.0f64);
+    let hi = lo + len;
+    for x in [
+        lo,
+        hi,
+        lo - 1e-12,
+        hi - 1e-12,
+        lo - 0.3,
+        hi + 0.3,
+        lo - len * 1.5,
+        hi + len * 2.5,
+        lo.next_down(),
+        hi.next_down(),
+    ] {
+        let y = fire::wrap(x, lo, len, hi);
+        assert!((lo..hi).contains(&y), "{x} -> {y}");
     }
-    let t = std::time::Instant::now();
-    let mut x = 0.0;
-    for _ in 0..reps {
-        let mut tot = 0.0;
-        for k in 0..n {
-            let pi = pos[k];
-            for &j in &idx[start[k]..start[k + 1]] {
-                let pj = pos[j as usize];
-                let d = [
-                    mi(pi[0] - pj[0], per[0], len[0], half[0]),
-                    mi(pi[1] - pj[1], per[1], len[1], half[1]),
-                    mi(pi[2] - pj[2], per[2], len[2], half[2]),
-                ];
-                tot += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            }
-        }
-        x += tot;
-    }
-    eprintln!(
-        "local delta: {:.2} ns per entry ({x:.3})",
-        t.elapsed().as_secs_f64() / reps as f64 * 1e9 / idx.len() as f64
-    );
 }

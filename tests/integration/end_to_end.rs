@@ -164,16 +164,43 @@ fn help_explains_every_option() {
 fn dense_targets_switch_to_relaxation_and_hold() {
     let dir = tempdir();
     // No algorithm named: a target beyond deletion's reach relaxes.
-    ok(dir.path(), &["-q", "--box", "16,16,16", "--periodic", "xyz", "--target-fraction", "0.6", "-o", "d.h5"]);
+    ok(
+        dir.path(),
+        &[
+            "-q",
+            "--box",
+            "16,16,16",
+            "--periodic",
+            "xyz",
+            "--target-fraction",
+            "0.6",
+            "-o",
+            "d.h5",
+        ],
+    );
     let file = read(&dir.path().join("d.h5"));
     assert_eq!(file.algorithm, "relax");
     assert!(file.packing_fraction >= 0.6, "{}", file.packing_fraction);
-    assert!(file.diagnostics.iter().any(|d| d.0 == "relax" && !d.1.is_empty()));
+    assert!(file
+        .diagnostics
+        .iter()
+        .any(|d| d.0 == "relax" && !d.1.is_empty()));
     if let Some(ok) = independent_check(&dir.path().join("d.h5"), "1e-6") {
         assert!(ok, "check_packing rejects the relaxed packing");
     }
     // A target algorithm 2 misses, with no algorithm named, falls back to relaxation.
-    ok(dir.path(), &["-q", "--box", "16,16,16", "--target-fraction", "0.29", "-o", "e.h5"]);
+    ok(
+        dir.path(),
+        &[
+            "-q",
+            "--box",
+            "16,16,16",
+            "--target-fraction",
+            "0.29",
+            "-o",
+            "e.h5",
+        ],
+    );
     assert_eq!(read(&dir.path().join("e.h5")).algorithm, "relax");
 }
 
@@ -181,9 +208,26 @@ fn dense_targets_switch_to_relaxation_and_hold() {
 fn unconverged_relaxation_fails_without_a_file() {
     let dir = tempdir();
     let mut cmd = packgen();
-    cmd.args(["-q", "--periodic", "xyz", "--box", "12,12,12", "--target-fraction", "0.6", "--max-iterations", "3", "-o", "u.h5"]);
+    cmd.args([
+        "-q",
+        "--periodic",
+        "xyz",
+        "--box",
+        "12,12,12",
+        "--target-fraction",
+        "0.6",
+        "--max-iterations",
+        "3",
+        "-o",
+        "u.h5",
+    ]);
     let out = run_in(dir.path(), cmd);
-    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("largest overlap"));
     assert!(!dir.path().join("u.h5").exists());
 }
