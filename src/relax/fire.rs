@@ -8,7 +8,7 @@
 //! integer relative to the global maximum term (an exact `max`), and the
 //! integers are summed (exactly). Every rank then sees the same bits.
 
-use super::forces::Overlaps;
+use super::forces::{MinImage, Overlaps};
 use super::{Geometry, Work};
 use crate::comm::Comm;
 use crate::particles::Particles;
@@ -120,7 +120,8 @@ impl Fire {
     }
 
     /// One FIRE step of the owned particles from the forces in `work.force`.
-    /// Returns how many owned particles moved.
+    /// Returns how many owned particles moved, and the largest drift since
+    /// they were binned relative to the drift allowed (local figures).
     pub fn step(
         &mut self,
         plan: &Plan,
@@ -129,7 +130,7 @@ impl Fire {
         work: &mut Work,
         geo: &Geometry,
         local: &Overlaps,
-    ) -> u64 {
+    ) -> (u64, f64) {
         let mut s = self.sums(comm, work, local);
         // Power not positive: half a step back, stop, and go on more slowly.
         let back = s.power <= 0.0;
@@ -164,13 +165,15 @@ impl Fire {
         let owned = work.owned.clone();
         let step = geo.step;
         let inv_mass = &work.inv_mass;
+        let image = MinImage::new(grid);
         work.pos[owned]
             .par_iter_mut()
             .zip(work.vel.par_iter_mut())
             .zip(work.force.par_iter())
+            .zip(work.anchor.par_iter())
             .enumerate()
             .with_min_len(1024)
-            .map(|(k, ((x, v), f))| {
+            .map(|(k, (((x, v), f), anchor))| {
                 let r = particles.r(o + k);
                 let inv_m = inv_mass[k];
                 let start = *x;
@@ -211,9 +214,11 @@ impl Fire {
                     }
                 }
                 *x = p;
-                (p != start) as u64
+                let d = image.delta(anchor, &p);
+                let drift = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                ((p != start) as u64, super::drift_ratio(drift, geo.skin(r)))
             })
-            .sum()
+            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
     }
 }
 

@@ -275,31 +275,19 @@ pub(super) fn forces(
     geo: &Geometry,
     seed: u64,
 ) -> Overlaps {
-    match (&particles.radius, work.sparse) {
-        (Radii::Uniform(r), false) => {
+    match &particles.radius {
+        Radii::Uniform(r) => {
             let r = *r;
-            forces_with::<true, false>(plan, particles, work, geo, seed, move |_| r)
+            forces_with::<true>(plan, particles, work, geo, seed, move |_| r)
         }
-        (Radii::Uniform(r), true) => {
-            let r = *r;
-            forces_with::<true, true>(plan, particles, work, geo, seed, move |_| r)
-        }
-        (Radii::PerParticle(v), false) => {
-            forces_with::<false, false>(plan, particles, work, geo, seed, |i| v[i])
-        }
-        (Radii::PerParticle(v), true) => {
-            forces_with::<false, true>(plan, particles, work, geo, seed, |i| v[i])
-        }
+        Radii::PerParticle(v) => forces_with::<false>(plan, particles, work, geo, seed, |i| v[i]),
     }
 }
 
 /// [`forces`] with the radius of held particle `i` given by `radius(i)`;
 /// `MONO` when that is one constant (the largest real overlap is then the
-/// smallest distance's, so the loop needs no division for it). `SPARSE`
-/// skips the candidates that do not touch with a branch: the better choice
-/// once few touch. Both give the same result (a candidate that does not
-/// touch adds zeros), and the choice is global anyway.
-fn forces_with<const MONO: bool, const SPARSE: bool>(
+/// smallest distance's, so the loop needs no division for it).
+fn forces_with<const MONO: bool>(
     plan: &Plan,
     particles: &Particles,
     work: &mut Work,
@@ -338,9 +326,6 @@ fn forces_with<const MONO: bool, const SPARSE: bool>(
                 let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 let sum = ri + rj;
                 let contact = sum * inflate;
-                if SPARSE && d2 >= contact * contact {
-                    continue;
-                }
                 let dist = d2.sqrt();
                 let s = if d2 < contact * contact {
                     contact / dist - 1.0

@@ -57,15 +57,8 @@ pub(super) fn max_drift(plan: &Plan, particles: &Particles, work: &Work, geo: &G
         .enumerate()
         .with_min_len(4096)
         .map(|(k, a)| {
-            let d2 = plan.grid.distance2(a, &work.pos[o + k]);
-            let s = geo.skin(particles.r(o + k));
-            if d2 == 0.0 {
-                0.0
-            } else if s > 0.0 {
-                d2.sqrt() / s
-            } else {
-                f64::INFINITY
-            }
+            let drift = plan.grid.distance2(a, &work.pos[o + k]).sqrt();
+            super::drift_ratio(drift, geo.skin(particles.r(o + k)))
         })
         .reduce(|| 0.0, f64::max)
 }

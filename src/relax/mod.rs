@@ -152,6 +152,19 @@ impl Geometry {
     }
 }
 
+/// A drift relative to the drift `allowed` (`> 1`: the lists may miss a
+/// pair; `0`: no drift at all).
+#[inline]
+fn drift_ratio(drift: f64, allowed: f64) -> f64 {
+    if drift == 0.0 {
+        0.0
+    } else if allowed > 0.0 {
+        drift / allowed
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// The working state: positions of every held particle (taken out of the
 /// store while relaxing), and the integrator state of the owned ones.
 struct Work {
@@ -171,8 +184,6 @@ struct Work {
     anchor: Vec<[f64; 3]>,
     /// Neighbour candidates of the owned particles.
     list: forces::NeighbourList,
-    /// Few candidates touch: the force loop branches past the others.
-    sparse: bool,
 }
 
 /// Relaxes `particles` (owned particles and, on several ranks, their halo
@@ -218,7 +229,6 @@ pub fn relax(
         inv_mass: Vec::new(),
         anchor: Vec::new(),
         list: forces::NeighbourList::default(),
-        sparse: false,
     };
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
@@ -245,9 +255,6 @@ pub fn relax(
                 comm.sum_u64(moved),
             );
             stalled = row_due && stall.check(iteration, max_overlap, pairs);
-            // Fewer overlapping pairs than particles: about one candidate
-            // in five touches.
-            work.sparse = pairs < n_global && std::env::var("NOSPARSE").is_err();
             let done = converged || out_of_time || stalled;
             if iteration % PROGRESS_EVERY == 0 || done {
                 progress(&format!(
@@ -261,9 +268,10 @@ pub fn relax(
         if converged || out_of_time || stalled {
             break stalled;
         }
-        moved = fire.step(plan, comm, particles, &mut work, &geo, &stats);
+        let (changed, drift) = fire.step(plan, comm, particles, &mut work, &geo, &stats);
+        moved = changed;
         iteration += 1;
-        if comm.max_f64(migrate::max_drift(plan, particles, &work, &geo)) > 1.0 {
+        if comm.max_f64(drift) > 1.0 {
             migrate::rebin(plan, comm, particles, &mut work, &geo);
             rebins += 1;
         } else {
