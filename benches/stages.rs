@@ -6,7 +6,8 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use packgen::comm::Local;
 use packgen::delete::{greedy, min_overlaps, priority, Context};
 use packgen::grid::CellGrid;
-use packgen::insert::{insert, InsertParams};
+use packgen::candidates::insert;
+use packgen::insert::InsertParams;
 use packgen::plan::Plan;
 use packgen::psd::SizeDistribution;
 use std::time::Duration;
@@ -36,9 +37,9 @@ fn stages(c: &mut Criterion) {
         let plan = plan_for(candidates);
         let label = format!("{candidates:.0e}");
         group.bench_with_input(BenchmarkId::new("insert", &label), &plan, |b, plan| {
-            b.iter(|| insert(plan, &params))
+            b.iter(|| insert(plan, &params).unwrap())
         });
-        let particles = insert(&plan, &params);
+        let particles = insert(&plan, &params).unwrap();
         let ctx = Context::new(&plan, &particles, &Local, 0.0, 1);
         group.bench_function(BenchmarkId::new("algorithm_1", &label), |b| {
             b.iter(|| {

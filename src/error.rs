@@ -23,6 +23,10 @@ pub enum Error {
     /// The requested packing fraction was not reached.
     #[error("target packing fraction {target} not reached: {message}")]
     TargetNotReached { target: f64, message: String },
+    /// A large array could not be allocated (the scene passed the size
+    /// check, but the memory was not there).
+    #[error("out of memory: {0}")]
+    OutOfMemory(String),
     /// Writing the HDF5 or XDMF file failed.
     #[error("writing {path}: {message}")]
     Write { path: PathBuf, message: String },
@@ -42,7 +46,7 @@ impl Error {
         match self {
             Error::Invalid { .. } | Error::SceneFile { .. } | Error::Output { .. } => 2,
             Error::TargetNotReached { .. } => 3,
-            Error::Write { .. } => 1,
+            Error::Write { .. } | Error::OutOfMemory(_) => 1,
         }
     }
 }

@@ -7,7 +7,7 @@
 //! A lone rank has no halo and calls nothing here that sends a message.
 
 use crate::comm::{Comm, NeighbourMessages};
-use crate::particles::{CellBatch, Particles, Radii};
+use crate::particles::{CellBatch, CellRows, Particles, Radii};
 use crate::plan::Plan;
 
 /// A fixed-size value that can be sent as little-endian bytes.
@@ -83,12 +83,16 @@ fn exchange(plan: &Plan, comm: &dyn Comm, payload: impl Fn(usize) -> Vec<u8>) ->
 
 /// Overwrites the halo entries of `data` (one value per held particle) with
 /// the values their owners hold.
-pub fn refresh_halo<T: Wire>(plan: &Plan, comm: &dyn Comm, particles: &Particles, data: &mut [T]) {
+pub fn refresh_halo<T: Wire>(
+    plan: &Plan,
+    comm: &dyn Comm,
+    rows: &impl CellRows,
+    data: &mut [T],
+) {
     if plan.lower_rank.is_none() && plan.upper_rank.is_none() {
         return;
     }
-    let range_of =
-        |p: usize| particles.cells(plan.plane_cells_of(p).expect("boundary plane is held"));
+    let range_of = |p: usize| rows.cells(plan.plane_cells_of(p).expect("boundary plane is held"));
     let received = exchange(plan, comm, |p| pack(&data[range_of(p)]));
     let (lower, upper) = halo_planes(plan);
     for (plane, bytes) in [(lower, &received.lower), (upper, &received.upper)] {

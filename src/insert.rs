@@ -86,37 +86,68 @@ pub fn fits_walls(grid: &CellGrid, p: &[f64; 3], r: f64) -> bool {
     })
 }
 
-/// Draws the candidates of global cell `c` into `batch`. Centres are uniform
-/// in the cell; on wall axes a candidate that would cross a wall is dropped
-/// (its draw is still consumed, so ids stay fixed).
+/// Bits of a candidate's offset in its cell along each axis: a centre is
+/// one of 2^16 points per axis of the cell (at `h / 65536` apart, a few
+/// millionths of a diameter), so a candidate is stored in 6 bytes and every
+/// decision on it is exact (see [`coordinate`]).
+pub const OFFSET_BITS: u32 = 16;
+const OFFSET_SCALE: f64 = 1.0 / (1u64 << OFFSET_BITS) as f64;
+
+/// The centre coordinate along one axis of a candidate at offset `q` in a
+/// cell whose lower face is at `lo`, of edge `h`. This is the definition of
+/// a candidate's position: the store, the output and the deletion kernels
+/// all use it (the kernels in exact lattice units of `h / 65536`).
+#[inline]
+pub fn coordinate(lo: f64, h: f64, q: u16) -> f64 {
+    lo + h * ((q as f64 + 0.5) * OFFSET_SCALE)
+}
+
+/// One drawn candidate that fits the walls: its index among the cell's
+/// kept candidates, radius, offset in the cell and centre.
+pub struct Draw {
+    pub k: u64,
+    pub r: f64,
+    pub offset: [u16; 3],
+    pub centre: [f64; 3],
+}
+
+/// Draws the candidates of global cell `c` and hands each one that fits the
+/// walls to `emit`. The count is a Poisson deviate; each candidate takes its
+/// radius (polydisperse only), then one 64-bit word for its three offsets.
+/// A candidate that would cross a wall is dropped; the kept ones are
+/// numbered 0, 1, ... in draw order, which makes their ids implicit in the
+/// store (`particle_id(cell, k)`).
 pub fn draw_cell(
     grid: &CellGrid,
     params: &InsertParams,
     lambda: f64,
     c: [usize; 3],
-    batch: &mut CellBatch,
+    mut emit: impl FnMut(Draw),
 ) {
     let key = grid.index(c);
     let mut stream = CellStream::new(params.seed, salt::INSERT, key);
     let count = stream.poisson(lambda).min(MAX_PER_CELL);
     let lo = grid.cell_lo(c);
     let mut kept = 0;
-    for k in 0..count {
+    for _ in 0..count {
         let r = params.sizes.sample(&mut stream);
-        let p = [0, 1, 2].map(|a| lo[a] + grid.h[a] * stream.uniform());
-        if fits_walls(grid, &p, r) {
-            batch.position.push(p);
-            if !params.sizes.is_mono() {
-                batch.radius.push(r);
-            }
-            batch.id.push(particle_id(key, k));
+        let bits = stream.next_u64();
+        let offset = [(bits >> 48) as u16, (bits >> 32) as u16, (bits >> 16) as u16];
+        let centre = [0, 1, 2].map(|a| coordinate(lo[a], grid.h[a], offset[a]));
+        if fits_walls(grid, &centre, r) {
+            emit(Draw {
+                k: kept,
+                r,
+                offset,
+                centre,
+            });
             kept += 1;
         }
     }
-    batch.counts.push(kept);
 }
 
-/// Draws the candidates of every local cell (owned and halo).
+/// Draws the candidates of every local cell (owned and halo) into the full
+/// particle store (f64 centres and ids): the start of relaxation.
 pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
     let grid = &plan.grid;
     let lambda = params.mean_per_cell(grid);
@@ -125,7 +156,18 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
     let draw_plane = |slot: usize| {
         let mut batch = CellBatch::default();
         for c in slot * pc..(slot + 1) * pc {
-            draw_cell(grid, params, lambda, plan.coords_of_local(c), &mut batch);
+            let cc = plan.coords_of_local(c);
+            let key = grid.index(cc);
+            let mut kept = 0;
+            draw_cell(grid, params, lambda, cc, |d| {
+                batch.position.push(d.centre);
+                if uniform.is_none() {
+                    batch.radius.push(d.r);
+                }
+                batch.id.push(particle_id(key, d.k));
+                kept += 1;
+            });
+            batch.counts.push(kept);
         }
         batch
     };

@@ -3,7 +3,7 @@
 //! particles, each pair counted once, by the owner of its smaller id.
 
 use crate::comm::Comm;
-use crate::particles::{Particles, Radii};
+use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -24,12 +24,12 @@ pub fn fraction_of(fixed: u128) -> f64 {
 
 /// Fixed-point volume of particles `range` whose `alive` flag holds.
 pub fn local_volume(
-    particles: &Particles,
+    particles: &impl CellRows,
     range: std::ops::Range<usize>,
     alive: impl Fn(usize) -> bool + Sync,
     box_volume: f64,
 ) -> u128 {
-    match &particles.radius {
+    match particles.radii() {
         Radii::Uniform(r) => {
             range.into_par_iter().filter(|&i| alive(i)).count() as u128
                 * volume_fixed(*r, box_volume)
@@ -50,7 +50,7 @@ pub fn fixed_of(fraction: f64) -> u128 {
 /// Global count and packing fraction of the owned particles for which `alive` holds.
 pub fn measure_fraction(
     plan: &Plan,
-    p: &Particles,
+    p: &impl CellRows,
     comm: &dyn Comm,
     alive: impl Fn(usize) -> bool + Sync,
 ) -> (u64, f64) {

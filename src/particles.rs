@@ -5,6 +5,49 @@
 
 use crate::plan::Plan;
 
+/// A store sorted by local cell: the rows of each cell are one range.
+/// Implemented by the full particle store and the compact candidate store,
+/// so that ghost exchange and measurement are written once for both.
+pub trait CellRows {
+    /// `cell_start()[c]..cell_start()[c + 1]` are the rows of local cell `c`.
+    fn cell_start(&self) -> &[u32];
+    /// The radii of the rows.
+    fn radii(&self) -> &Radii;
+
+    /// The rows of local cell `c`.
+    #[inline]
+    fn cell(&self, c: usize) -> std::ops::Range<usize> {
+        let s = self.cell_start();
+        s[c] as usize..s[c + 1] as usize
+    }
+    /// The rows of a range of local cells.
+    fn cells(&self, cells: std::ops::Range<usize>) -> std::ops::Range<usize> {
+        let s = self.cell_start();
+        s[cells.start] as usize..s[cells.end] as usize
+    }
+    /// The owned rows under `plan`: one contiguous range.
+    fn owned(&self, plan: &Plan) -> std::ops::Range<usize> {
+        self.cells(plan.owned_cells())
+    }
+    /// Radius of row `i`.
+    #[inline]
+    fn r(&self, i: usize) -> f64 {
+        match self.radii() {
+            Radii::Uniform(r) => *r,
+            Radii::PerParticle(v) => v[i],
+        }
+    }
+}
+
+impl CellRows for Particles {
+    fn cell_start(&self) -> &[u32] {
+        &self.cell_start
+    }
+    fn radii(&self) -> &Radii {
+        &self.radius
+    }
+}
+
 /// Radii of the stored particles.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Radii {

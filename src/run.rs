@@ -2,6 +2,7 @@
 //! write — running only the stages the scene needs — and the summary a user
 //! reads at the end. Progress and summary come from rank 0 alone.
 
+use crate::candidates::{self, Candidates};
 use crate::comm::Comm;
 use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
 use crate::error::{Error, Result};
@@ -9,7 +10,7 @@ use crate::ghost;
 use crate::grid::CellGrid;
 use crate::insert::{self, InsertParams};
 use crate::measure::{self, Stats};
-use crate::particles::{Particles, Radii};
+use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
 use crate::refill;
 use crate::relax;
@@ -30,9 +31,15 @@ pub struct Summary {
     pub target_reached: Option<bool>,
 }
 
-/// Bytes per candidate the run holds at its peak (store plus deletion state).
-const BYTES_PER_CANDIDATE_MONO: f64 = 24.0 + 8.0 + 4.0 + 1.0 + 4.0 + 8.0;
-const BYTES_PER_RADIUS: f64 = 8.0;
+/// Bytes per candidate the deletion pipeline holds at its peak: the
+/// compact store, the state byte, the cell rows (about 0.4) and algorithm
+/// 2's 16-bit count, plus the survivors' full store (32 of 17 candidates).
+fn deletion_bytes_per_candidate(mono: bool) -> f64 {
+    candidates::bytes_per_candidate(mono) + 1.0 + 0.5 + 2.0 + 2.0
+}
+
+/// Bytes per sphere of the relaxation's full store and work arrays.
+const RELAX_BYTES_PER_SPHERE: f64 = 480.0;
 
 /// Prints progress on rank 0 unless quiet.
 pub struct Progress {
@@ -62,9 +69,9 @@ fn available_memory() -> Option<f64> {
 /// Refuses scenes whose candidates would not fit in memory or in the id
 /// layout, before anything is allocated.
 fn check_size(
-    scene: &Scene,
     grid: &CellGrid,
     params: &InsertParams,
+    bytes_per_candidate: f64,
     comm: &dyn Comm,
 ) -> Result<()> {
     let ranks = comm.size();
@@ -85,13 +92,20 @@ fn check_size(
         ));
     }
     let candidates = per_cell * grid.cells() as f64;
-    let bytes = candidates / ranks as f64
-        * (BYTES_PER_CANDIDATE_MONO
-            + if scene.sizes.is_mono() {
-                0.0
-            } else {
-                BYTES_PER_RADIUS
-            });
+    let per_rank = candidates / ranks as f64;
+    // The compact store indexes a rank's candidates in 32 bits; the margin
+    // covers the spread of the Poisson counts (exactly checked after drawing).
+    if per_rank > 0.95 * u32::MAX as f64 {
+        return Err(Error::invalid(
+            "number of ranks",
+            format!(
+                "about {per_rank:.3e} candidates per rank, more than one rank can index ({:.3e}); use at least {} ranks",
+                0.95 * u32::MAX as f64,
+                (candidates / (0.95 * u32::MAX as f64)).ceil()
+            ),
+        ));
+    }
+    let bytes = per_rank * bytes_per_candidate;
     // Every rank must take the same decision: use the least memory any rank sees.
     let avail = comm.min_f64(available_memory().unwrap_or(f64::INFINITY));
     if avail.is_finite() && bytes > 0.9 * avail {
@@ -128,22 +142,26 @@ pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     }
 }
 
-/// The plan, and the candidates inserted into it (the first stage).
-fn plan_and_insert(
+/// The plan, and the candidates `draw` inserts into it (the first stage):
+/// the compact candidate store for deletion, the full store for relaxation.
+#[allow(clippy::too_many_arguments)]
+fn plan_and_insert<S: CellRows>(
     scene: &Scene,
     comm: &dyn Comm,
     progress: &Progress,
     cell_diameter: f64,
     insertion_fraction: f64,
+    bytes_per_candidate: f64,
     trace: &mut RunTrace,
-) -> Result<(Plan, Particles, u64)> {
+    draw: impl FnOnce(&Plan, &InsertParams) -> Result<S>,
+) -> Result<(Plan, S, u64)> {
     let grid = CellGrid::new(scene.origin, scene.box_len, scene.periodic, cell_diameter);
     let params = InsertParams {
         seed: scene.seed,
         sizes: &scene.sizes,
         insertion_fraction,
     };
-    check_size(scene, &grid, &params, comm)?;
+    check_size(&grid, &params, bytes_per_candidate, comm)?;
     let plan = Plan::new(grid, comm.rank(), comm.size())?;
     progress.say(|| {
         let g = &plan.grid;
@@ -159,7 +177,7 @@ fn plan_and_insert(
         )
     });
     let mut clock = StageClock::start("insert");
-    let particles = insert::insert(&plan, &params);
+    let particles = draw(&plan, &params)?;
     let inserted = measure::measure_fraction(&plan, &particles, comm, |_| true);
     clock.row_partial(inserted.0, inserted.1, None, None, inserted.0);
     progress.say(|| {
@@ -177,26 +195,29 @@ fn plan_and_insert(
 /// insert -> delete -> (refill) -> (random deletion to the target).
 fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
     let mut trace = RunTrace::default();
-    let (plan, mut particles, candidates) = plan_and_insert(
+    let (plan, store, candidates) = plan_and_insert(
         scene,
         comm,
         progress,
         2.0 * scene.sizes.r_max(),
         scene.insertion_fraction,
+        deletion_bytes_per_candidate(scene.sizes.is_mono()),
         &mut trace,
+        candidates::insert,
     )?;
-    let mut states = vec![0u8; particles.len()];
+    let mut states = candidates::try_filled(store.len(), 0u8)?;
     run_deletion(
         scene,
         &plan,
-        &particles,
+        &store,
         comm,
         &mut states,
         &mut trace,
         progress,
     );
-    compact(&mut particles, &states);
+    let mut particles = store.survivors(&plan, |i| states[i] & state::DELETED == 0);
     drop(states);
+    drop(store);
 
     if scene.refill > 0 {
         let mut clock = StageClock::start("refill");
@@ -258,8 +279,16 @@ fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result
     let expected = target * scene.box_len.iter().product::<f64>() / scene.sizes.mean_volume();
     let fraction = target * (1.0 + 6.0 / expected.max(1.0).sqrt()) + 1e-9;
     let cell_diameter = 2.0 * scene.sizes.r_max() * (1.0 + relax::RELAX_SKIN);
-    let (plan, mut particles, candidates) =
-        plan_and_insert(scene, comm, progress, cell_diameter, fraction, &mut trace)?;
+    let (plan, mut particles, candidates) = plan_and_insert(
+        scene,
+        comm,
+        progress,
+        cell_diameter,
+        fraction,
+        RELAX_BYTES_PER_SPHERE,
+        &mut trace,
+        |plan, params| Ok(insert::insert(plan, params)),
+    )?;
     reduce_to_target(
         scene,
         target,
@@ -401,7 +430,7 @@ fn reduce_to_target(
 fn run_deletion(
     scene: &Scene,
     plan: &Plan,
-    particles: &Particles,
+    particles: &Candidates,
     comm: &dyn Comm,
     states: &mut [u8],
     trace: &mut RunTrace,

@@ -5,30 +5,29 @@
 
 use super::{load, state, Context};
 
-/// Runs algorithm 1 over the held particles; `states` gets `DELETED` on every
-/// particle removed. Returns the halo exchange rounds used.
+/// Runs algorithm 1 over the held candidates; `states` gets `DELETED` on
+/// every candidate removed. Returns the halo exchange rounds used.
 pub fn run(ctx: &Context, states: &mut [u8]) -> u64 {
-    let work = ctx.owned_where(|i| states[i] & state::DELETED == 0);
-    ctx.decide(states, work, |i, s| {
-        let mine = ctx.priority(i);
-        let mut waiting = false;
-        let mut beaten = false;
-        ctx.for_each_conflict(i, |j| {
-            if load(s, j) & state::DELETED == 0 && ctx.priority(j) < mine {
-                if load(s, j) & state::DECIDED != 0 {
-                    beaten = true;
-                    return false;
+    ctx.decide(
+        states,
+        |s| s & state::DELETED == 0,
+        |id, conflicts, s| {
+            let mine = ctx.priority(id);
+            let mut waiting = false;
+            for (j, idj) in conflicts.iter() {
+                let sj = load(s, j);
+                if sj & state::DELETED == 0 && ctx.priority(idj) < mine {
+                    if sj & state::DECIDED != 0 {
+                        return Some(true);
+                    }
+                    waiting = true;
                 }
-                waiting = true;
             }
-            true
-        });
-        if beaten {
-            Some(true)
-        } else if waiting {
-            None
-        } else {
-            Some(false)
-        }
-    })
+            if waiting {
+                None
+            } else {
+                Some(false)
+            }
+        },
+    )
 }

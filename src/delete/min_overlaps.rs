@@ -7,11 +7,14 @@
 //! Counts are counted once and then kept exact by decrementing the
 //! neighbours of every deleted particle (ghosts included), so a round costs
 //! work in proportion to its candidates and deletions, not to all particles.
+//! They are held in 16 bits when no count can exceed that (the usual case:
+//! a count is at most the candidates of 27 cells), else in 32.
 
 use super::{load, state, Context};
 use crate::ghost;
+use crate::particles::CellRows;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
 
 /// The figures of one round, for the trace.
 #[derive(Debug, Clone, Copy)]
@@ -22,110 +25,186 @@ pub struct Round {
     pub overlapping_pairs: u64,
 }
 
+/// An atomic overlap count.
+trait Count: Sync + Send {
+    fn zero() -> Self;
+    fn get(&self) -> u32;
+    fn set(&self, v: u32);
+    fn decrement(&self);
+}
+
+macro_rules! count_impl {
+    ($atomic:ty, $int:ty) => {
+        impl Count for $atomic {
+            fn zero() -> Self {
+                <$atomic>::new(0)
+            }
+            #[inline]
+            fn get(&self) -> u32 {
+                self.load(Ordering::Relaxed) as u32
+            }
+            #[inline]
+            fn set(&self, v: u32) {
+                self.store(v as $int, Ordering::Relaxed)
+            }
+            #[inline]
+            fn decrement(&self) {
+                self.fetch_sub(1, Ordering::Relaxed);
+            }
+        }
+    };
+}
+count_impl!(AtomicU16, u16);
+count_impl!(AtomicU32, u32);
+
+/// Bytes per candidate the counts take.
+pub fn count_bytes(ctx: &Context) -> usize {
+    if wide_counts(ctx) {
+        4
+    } else {
+        2
+    }
+}
+
+/// True when some count could exceed 16 bits.
+fn wide_counts(ctx: &Context) -> bool {
+    let store = ctx.store;
+    let most = (0..store.cell_start.len() - 1)
+        .into_par_iter()
+        .map(|c| store.cell(c).len())
+        .max()
+        .unwrap_or(0);
+    27 * most >= u16::MAX as usize
+}
+
 /// Runs algorithm 2 from threshold `start` (None: the largest count present).
 /// `after_round` sees each round's figures as it ends.
 pub fn run(
     ctx: &Context,
     states: &mut [u8],
     start: Option<u32>,
+    after_round: impl FnMut(Round, &[u8]),
+) {
+    if wide_counts(ctx) {
+        run_with::<AtomicU32>(ctx, states, start, after_round)
+    } else {
+        run_with::<AtomicU16>(ctx, states, start, after_round)
+    }
+}
+
+fn run_with<C: Count>(
+    ctx: &Context,
+    states: &mut [u8],
+    start: Option<u32>,
     mut after_round: impl FnMut(Round, &[u8]),
 ) {
-    let owned = ctx.particles.owned(ctx.plan);
-    let held = ctx.particles.len();
-    let count: Vec<AtomicU32> = (0..held).map(|_| AtomicU32::new(0)).collect();
+    let plan = ctx.plan;
+    let owned = ctx.store.owned(plan);
+    let alive = |s: u8| s & state::DELETED == 0;
+    let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
+    let slot = |i: usize| &count[i - owned.start];
     {
         let snapshot: &[u8] = states;
-        owned.clone().into_par_iter().for_each(|i| {
-            if snapshot[i] & state::DELETED == 0 {
-                let mut n = 0;
-                ctx.for_each_conflict(i, |j| {
-                    n += (snapshot[j] & state::DELETED == 0) as u32;
-                    true
-                });
-                count[i].store(n, Ordering::Relaxed);
-            }
+        ctx.for_each_cell(plan.owned_cells(), |nb, c| {
+            ctx.visit_cell(
+                nb,
+                c,
+                |i| alive(snapshot[i]),
+                |i, _, conflicts| {
+                    let n = conflicts.iter().filter(|&(j, _)| alive(snapshot[j])).count();
+                    slot(i).set(n as u32);
+                },
+            )
         });
     }
     let top_count = |states: &[u8]| {
         let local = owned
             .clone()
             .into_par_iter()
-            .filter(|&i| states[i] & state::DELETED == 0)
-            .map(|i| count[i].load(Ordering::Relaxed))
+            .filter(|&i| alive(states[i]))
+            .map(|i| slot(i).get())
             .max()
             .unwrap_or(0);
         ctx.comm.max_u64(local as u64) as u32
     };
     let mut m = start.unwrap_or(u32::MAX).min(top_count(states));
     while m >= 1 {
-        let work = ctx.owned_where(|i| {
-            states[i] & state::DELETED == 0 && count[i].load(Ordering::Relaxed) >= m
-        });
-        for &i in &work {
-            states[i as usize] |= state::CANDIDATE;
-        }
-        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.particles, states);
-        let candidates = ctx.comm.sum_u64(work.len() as u64);
-        if candidates > 0 {
-            ctx.decide(states, work, |i, s| {
-                let mine = ctx.priority(i);
-                let mut present = 0;
-                let mut waiting = false;
-                ctx.for_each_conflict(i, |j| {
-                    let sj = load(s, j);
-                    if sj & state::DELETED != 0 {
-                        return true;
-                    }
-                    present += 1;
-                    if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE
-                        && ctx.priority(j) < mine
-                    {
-                        waiting = true;
-                        return false;
-                    }
-                    true
-                });
-                (!waiting).then_some(present >= m)
-            });
-        }
-        // Every particle deleted this round, owned or ghost, lowers the
-        // counts of its owned neighbours still present.
-        let gone: Vec<usize> = (0..held)
-            .into_par_iter()
-            .filter(|&i| {
-                states[i] & (state::CANDIDATE | state::DELETED)
-                    == (state::CANDIDATE | state::DELETED)
+        let marked: u64 = states[owned.clone()]
+            .par_iter_mut()
+            .enumerate()
+            .map(|(k, s)| {
+                let take = alive(*s) && count[k].get() >= m;
+                *s |= if take { state::CANDIDATE } else { 0 };
+                take as u64
             })
-            .collect();
+            .sum();
+        ghost::refresh_halo(plan, ctx.comm, ctx.store, states);
+        if ctx.comm.sum_u64(marked) > 0 {
+            ctx.decide(
+                states,
+                |s| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE,
+                |id, conflicts, s| {
+                    let mine = ctx.priority(id);
+                    let mut present = 0;
+                    for (j, idj) in conflicts.iter() {
+                        let sj = load(s, j);
+                        if sj & state::DELETED != 0 {
+                            continue;
+                        }
+                        present += 1;
+                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE
+                            && ctx.priority(idj) < mine
+                        {
+                            return None;
+                        }
+                    }
+                    Some(present >= m)
+                },
+            );
+        }
+        // Every candidate deleted this round, owned or ghost, lowers the
+        // counts of its owned neighbours still present.
+        let gone = |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
         {
             let snapshot: &[u8] = states;
-            gone.par_iter().for_each(|&i| {
-                ctx.for_each_conflict(i, |j| {
-                    if owned.contains(&j) && snapshot[j] & state::DELETED == 0 {
-                        count[j].fetch_sub(1, Ordering::Relaxed);
-                    }
-                    true
-                });
+            ctx.for_each_cell(0..plan.local_cells(), |nb, c| {
+                ctx.visit_cell(
+                    nb,
+                    c,
+                    |i| gone(snapshot[i]),
+                    |_, _, conflicts| {
+                        for (j, _) in conflicts.iter() {
+                            if owned.contains(&j) && alive(snapshot[j]) {
+                                slot(j).decrement();
+                            }
+                        }
+                    },
+                )
             });
         }
-        let deleted = gone.iter().filter(|&&i| owned.contains(&i)).count() as u64;
-        for s in states.iter_mut() {
+        // One pass: deletions of the round, remaining pairs (each counted
+        // by both of its candidates' owners), the next threshold; flags cleared.
+        let (deleted, counted, top) = states[owned.clone()]
+            .par_iter_mut()
+            .enumerate()
+            .map(|(k, s)| {
+                let was_gone = gone(*s) as u64;
+                *s &= !(state::CANDIDATE | state::DECIDED);
+                let n = if alive(*s) { count[k].get() } else { 0 };
+                (was_gone, n as u64, n)
+            })
+            .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2.max(b.2)));
+        let (below, rest) = states.split_at_mut(owned.start);
+        for s in below.iter_mut().chain(&mut rest[owned.len()..]) {
             *s &= !(state::CANDIDATE | state::DECIDED);
         }
-        // Each pair is counted once by each of its two particles' owners.
-        let counted: u64 = owned
-            .clone()
-            .into_par_iter()
-            .filter(|&i| states[i] & state::DELETED == 0)
-            .map(|i| count[i].load(Ordering::Relaxed) as u64)
-            .sum();
         let round = Round {
             threshold: m,
             deleted: ctx.comm.sum_u64(deleted),
             overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
         };
         after_round(round, states);
-        // Skip thresholds no particle reaches.
-        m = (m - 1).min(top_count(states));
+        // Skip thresholds no candidate reaches.
+        m = (m - 1).min(ctx.comm.max_u64(top as u64) as u32);
     }
 }

@@ -15,15 +15,20 @@
 
 pub mod greedy;
 pub mod min_overlaps;
+pub mod neighbourhood;
 pub mod priority;
 pub mod to_target;
 
+use crate::candidates::Candidates;
 use crate::comm::Comm;
 use crate::ghost;
-use crate::particles::{Particles, Radii};
+use crate::insert::OFFSET_BITS;
+use crate::particles::CellRows;
 use crate::plan::Plan;
 use crate::rng;
+use neighbourhood::{Conflicts, Neighbourhood, Reach};
 use rayon::prelude::*;
+use std::cell::RefCell;
 use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Bits of a particle's deletion state.
@@ -36,86 +41,148 @@ pub mod state {
     pub const CANDIDATE: u8 = 4;
 }
 
-/// What the deletion algorithms look at: the held particles, their cells and
-/// the overlap that counts as a conflict.
+/// What the deletion algorithms look at: the held candidates and the
+/// overlap that counts as a conflict.
 pub struct Context<'a> {
     pub plan: &'a Plan,
-    pub particles: &'a Particles,
+    pub store: &'a Candidates,
     pub comm: &'a dyn Comm,
-    /// Local cell of every held particle.
-    pub cell_of: Vec<u32>,
     /// Overlaps up to this fraction of the smaller radius are tolerated.
     pub threshold: f64,
     /// Seed of the visiting priority.
     pub seed: u64,
     priorities: rng::Priorities,
+    reach: Reach,
+}
+
+thread_local! {
+    /// The per-thread neighbourhood of the one-candidate queries.
+    static SCRATCH: RefCell<Neighbourhood> = RefCell::new(Neighbourhood::default());
 }
 
 impl<'a> Context<'a> {
     pub fn new(
         plan: &'a Plan,
-        particles: &'a Particles,
+        store: &'a Candidates,
         comm: &'a dyn Comm,
         threshold: f64,
         seed: u64,
     ) -> Self {
+        let unit = (1u64 << OFFSET_BITS) as f64;
         Context {
             plan,
-            particles,
+            store,
             comm,
-            cell_of: particles.cell_of_each(),
             threshold,
             seed,
             priorities: rng::Priorities::new(seed),
+            reach: Reach {
+                step: plan.grid.h.map(|h| h / unit),
+                threshold,
+            },
         }
     }
 
-    /// The visiting priority of particle `i` (smaller comes first).
+    /// The visiting priority of the candidate with id `id` (smaller comes first).
     #[inline]
-    pub fn priority(&self, i: usize) -> (u64, u64) {
-        self.priorities.of(self.particles.id[i])
+    pub fn priority(&self, id: u64) -> (u64, u64) {
+        self.priorities.of(id)
     }
 
-    /// Calls `f(j)` for every other held particle `j` that overlaps `i` by
-    /// more than the threshold, in (cell, id) order; `f` returns false to stop.
+    /// Calls `visit(row, id, conflicts)` for every row `i` of local cell `c`
+    /// for which `select(i)` holds, gathering the cell's neighbourhood into
+    /// `nb` once (and only if some row is selected).
     #[inline]
-    pub fn for_each_conflict(&self, i: usize, f: impl FnMut(usize) -> bool) {
-        // One loop, monomorphised twice: a single radius needs no lookups.
-        match &self.particles.radius {
-            Radii::Uniform(r) => {
-                let reach = (2.0 - self.threshold) * r;
-                self.scan(i, |_| reach, f)
-            }
-            Radii::PerParticle(v) => {
-                let ri = v[i];
-                let t = self.threshold;
-                self.scan(i, |j| ri + v[j] - t * ri.min(v[j]), f)
+    pub fn visit_cell(
+        &self,
+        nb: &mut Neighbourhood,
+        c: usize,
+        select: impl Fn(usize) -> bool,
+        mut visit: impl FnMut(usize, u64, Conflicts),
+    ) {
+        let rows = self.store.cell(c);
+        if !rows.clone().any(&select) {
+            return;
+        }
+        nb.gather(self.plan, self.store, c);
+        for e in nb.centre() {
+            let (i, id) = nb.entry(e);
+            if select(i) {
+                visit(i, id, nb.conflicts(e, &self.reach, &self.store.radius));
             }
         }
     }
 
-    #[inline(always)]
-    fn scan(&self, i: usize, reach: impl Fn(usize) -> f64, mut f: impl FnMut(usize) -> bool) {
-        let p = self.particles;
-        let pi = p.position[i];
-        let nb = self.plan.neighbour_images(self.cell_of[i] as usize);
-        for (c, shift) in nb.as_slice() {
-            let base = [pi[0] - shift[0], pi[1] - shift[1], pi[2] - shift[2]];
-            for j in p.cell(*c as usize) {
-                let q = &p.position[j];
-                let d = [q[0] - base[0], q[1] - base[1], q[2] - base[2]];
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let r = reach(j);
-                if d2 < r * r && j != i && !f(j) {
-                    return;
+    /// Calls `f(j)` for every other held candidate `j` that overlaps `i` by
+    /// more than the threshold; `f` returns false to stop. One candidate at
+    /// a time: the cell-major [`Context::visit_cell`] is the fast path.
+    pub fn for_each_conflict(&self, i: usize, mut f: impl FnMut(usize) -> bool) {
+        let c = self.store.cell_of(i);
+        SCRATCH.with_borrow_mut(|nb| {
+            self.visit_cell(
+                nb,
+                c,
+                |k| k == i,
+                |_, _, conflicts| {
+                    for (j, _) in conflicts.iter() {
+                        if !f(j) {
+                            return;
+                        }
+                    }
+                },
+            )
+        });
+    }
+
+    /// The global id of held candidate `i`.
+    pub fn id(&self, i: usize) -> u64 {
+        self.store.id(self.plan, self.store.cell_of(i), i)
+    }
+
+    /// Calls `f(nb, c)` for every local cell `c` of `cells`, in parallel,
+    /// each thread with its own neighbourhood buffer.
+    pub fn for_each_cell(
+        &self,
+        cells: std::ops::Range<usize>,
+        f: impl Fn(&mut Neighbourhood, usize) + Sync,
+    ) {
+        cells
+            .into_par_iter()
+            .with_min_len(64)
+            .for_each_init(Neighbourhood::default, |nb, c| f(nb, c));
+    }
+
+    /// `f(row, id, conflicts)` for each of `rows` (ascending), in parallel;
+    /// consecutive rows of one cell share one gather.
+    pub fn map_rows<T: Send>(
+        &self,
+        rows: &[u32],
+        f: impl Fn(usize, u64, Conflicts) -> T + Sync,
+    ) -> Vec<T> {
+        let store = self.store;
+        rows.par_chunks(1024)
+            .map_init(Neighbourhood::default, |nb, part| {
+                let mut out = Vec::with_capacity(part.len());
+                let mut cell = usize::MAX;
+                for &i in part {
+                    let i = i as usize;
+                    if cell == usize::MAX || !store.cell(cell).contains(&i) {
+                        cell = store.cell_of(i);
+                        nb.gather(self.plan, store, cell);
+                    }
+                    let e = nb.centre().start + (i - store.cell_start[cell] as usize);
+                    let (_, id) = nb.entry(e);
+                    out.push(f(i, id, nb.conflicts(e, &self.reach, &store.radius)));
                 }
-            }
-        }
+                out
+            })
+            .flatten_iter()
+            .collect()
     }
 
-    /// Owned particle indices for which `pick` holds.
+    /// Owned rows for which `pick` holds.
     pub fn owned_where(&self, pick: impl Fn(usize) -> bool + Sync) -> Vec<u32> {
-        self.particles
+        self.store
             .owned(self.plan)
             .into_par_iter()
             .filter(|&i| pick(i))
@@ -123,16 +190,29 @@ impl<'a> Context<'a> {
             .collect()
     }
 
-    /// Decides every particle in `work` by `rule`, which sees the states and
-    /// returns `None` to wait, `Some(true)` to delete, `Some(false)` to keep.
-    /// Decided particles get `DECIDED` (and `DELETED`). Returns the number of
-    /// halo exchange rounds used.
+    /// Owned cells holding a row for which `pick` holds.
+    pub fn owned_cells_where(&self, pick: impl Fn(usize) -> bool + Sync) -> Vec<u32> {
+        self.plan
+            .owned_cells()
+            .into_par_iter()
+            .with_min_len(256)
+            .filter(|&c| self.store.cell(c).any(&pick))
+            .map(|c| c as u32)
+            .collect()
+    }
+
+    /// Decides every owned candidate for which `pending(state)` holds, by
+    /// `rule(id, conflicts, states)`, which returns `None` to wait,
+    /// `Some(true)` to delete, `Some(false)` to keep. Decided candidates get
+    /// `DECIDED` (and `DELETED`). Returns the number of halo exchange rounds.
     pub fn decide(
         &self,
         states: &mut [u8],
-        mut work: Vec<u32>,
-        rule: impl Fn(usize, &[AtomicU8]) -> Option<bool> + Sync,
+        pending: impl Fn(u8) -> bool + Sync,
+        rule: impl Fn(u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
     ) -> u64 {
+        let open = |s: u8| pending(s) && s & state::DECIDED == 0;
+        let mut work = self.owned_cells_where(|i| open(states[i]));
         let mut rounds = 0;
         loop {
             rounds += 1;
@@ -144,27 +224,36 @@ impl<'a> Context<'a> {
                 // state read too early only postpones a decision to the next
                 // sweep: the result is the sequential one whatever the
                 // thread timing.
-                let chunk = (work.len() / (4 * rayon::current_num_threads()).max(1)).max(1024);
+                let chunk = (work.len() / (8 * rayon::current_num_threads()).max(1)).clamp(1, 4096);
                 let decided: usize = work
                     .par_chunks(chunk)
-                    .map(|part| {
+                    .map_init(Neighbourhood::default, |nb, part| {
                         let mut n = 0;
-                        for &i in part {
-                            if let Some(delete) = rule(i as usize, shared) {
-                                let bits = state::DECIDED | if delete { state::DELETED } else { 0 };
-                                shared[i as usize].fetch_or(bits, Ordering::Relaxed);
-                                n += 1;
-                            }
+                        for &c in part {
+                            self.visit_cell(
+                                nb,
+                                c as usize,
+                                |i| open(load(shared, i)),
+                                |i, id, conflicts| {
+                                    if let Some(delete) = rule(id, conflicts, shared) {
+                                        let bits = state::DECIDED
+                                            | if delete { state::DELETED } else { 0 };
+                                        shared[i].fetch_or(bits, Ordering::Relaxed);
+                                        n += 1;
+                                    }
+                                },
+                            );
                         }
                         n
                     })
                     .sum();
-                work.retain(|&i| states[i as usize] & state::DECIDED == 0);
+                let snapshot: &[u8] = states;
+                work.retain(|&c| self.store.cell(c as usize).any(|i| open(snapshot[i])));
                 if decided == 0 || work.is_empty() {
                     break;
                 }
             }
-            ghost::refresh_halo(self.plan, self.comm, self.particles, states);
+            ghost::refresh_halo(self.plan, self.comm, self.store, states);
             if self.comm.sum_u64(work.len() as u64) == 0 {
                 return rounds;
             }
@@ -191,42 +280,30 @@ mod tests {
     use crate::comm::Local;
     use crate::grid::CellGrid;
 
-    /// Runs algorithm 1 or 2 over hand-placed unit spheres whose ids fix the
-    /// visiting order (priorities are hashes, so ids are chosen by rank).
+    /// Runs algorithm 1 or 2 over hand-placed unit spheres, with a seed
+    /// whose priorities visit sphere `visit_first` first (ids are implicit
+    /// in the store, so the seed is searched for).
     fn survivors(spheres: &[([f64; 3], f64)], algorithm: u8, visit_first: usize) -> Vec<usize> {
         let grid = CellGrid::new([0.0; 3], [12.0; 3], [false; 3], 2.0);
         let plan = Plan::new(grid, 0, 1).unwrap();
-        let seed = 5;
-        // Pick ids so that sphere `visit_first` has the earliest priority.
-        let mut ids: Vec<u64> = (0..64).collect();
-        ids.sort_by_key(|&id| rng::priority(seed, id));
-        let mut assigned: Vec<u64> = ids[..spheres.len()].to_vec();
-        assigned.swap(0, visit_first);
-        let with_ids: Vec<_> = spheres
-            .iter()
-            .zip(&assigned)
-            .map(|(s, &id)| (s.0, s.1, id))
-            .collect();
-        let particles = Particles::from_spheres(&plan, &with_ids);
-        let ctx = Context::new(&plan, &particles, &Local, 0.0, seed);
-        let mut states = vec![0u8; particles.len()];
+        let (store, row_of) = Candidates::from_spheres(&plan, spheres);
+        let first = |seed: u64| {
+            let ctx = Context::new(&plan, &store, &Local, 0.0, seed);
+            let p = |k: usize| ctx.priority(ctx.id(row_of[k]));
+            (0..spheres.len()).all(|k| k == visit_first || p(visit_first) < p(k))
+        };
+        let seed = (0..).find(|&s| first(s)).unwrap();
+        let ctx = Context::new(&plan, &store, &Local, 0.0, seed);
+        let mut states = vec![0u8; store.len()];
         match algorithm {
             1 => {
                 greedy::run(&ctx, &mut states);
             }
             _ => min_overlaps::run(&ctx, &mut states, None, |_, _| {}),
         }
-        let mut out: Vec<usize> = (0..particles.len())
-            .filter(|&i| states[i] & state::DELETED == 0)
-            .map(|i| {
-                assigned
-                    .iter()
-                    .position(|&id| id == particles.id[i])
-                    .unwrap()
-            })
-            .collect();
-        out.sort();
-        out
+        (0..spheres.len())
+            .filter(|&k| states[row_of[k]] & state::DELETED == 0)
+            .collect()
     }
 
     /// The seed's Example 1: a centre sphere overlapping four that do not
@@ -274,8 +351,10 @@ mod tests {
             sizes: &sizes,
             insertion_fraction: 2.0,
         };
-        let p = crate::insert::insert(&plan, &params);
-        let ctx = Context::new(&plan, &p, &Local, 0.0, 9);
+        let store = crate::candidates::insert(&plan, &params).unwrap();
+        // The brute force sees the f64 centres and ids that are written out.
+        let p = store.survivors(&plan, |_| true);
+        let ctx = Context::new(&plan, &store, &Local, 0.0, 9);
         let n = p.len();
         let conflicts: Vec<Vec<usize>> = (0..n)
             .map(|i| {

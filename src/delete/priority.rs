@@ -7,7 +7,6 @@
 
 use super::{state, Context};
 use crate::ghost;
-use rayon::prelude::*;
 
 fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
@@ -15,7 +14,7 @@ fn undecided(s: u8) -> bool {
 
 /// Runs the rounds; `after_round(round, kept so far this round, deleted this round, states)`.
 pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u64, &[u8])) {
-    let n = ctx.particles.len();
+    let n = ctx.store.len();
     // Particles already deleted are decided; the rest start undecided.
     for s in states.iter_mut() {
         if *s & state::DELETED != 0 {
@@ -26,67 +25,50 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
     }
     let mut degree = vec![0u32; n];
     let mut work = ctx.owned_where(|i| undecided(states[i]));
-    let key = |i: usize, degree: &[u32]| (degree[i], ctx.priority(i));
     let mut round = 0;
     loop {
         round += 1;
         let snapshot: &[u8] = states;
-        let degrees: Vec<u32> = work
-            .par_iter()
-            .map(|&i| {
-                let mut d = 0;
-                ctx.for_each_conflict(i as usize, |j| {
-                    d += undecided(snapshot[j]) as u32;
-                    true
-                });
-                d
-            })
-            .collect();
+        let degrees: Vec<u32> = ctx.map_rows(&work, |_, _, conflicts| {
+            conflicts.iter().filter(|&(j, _)| undecided(snapshot[j])).count() as u32
+        });
         for (&i, d) in work.iter().zip(degrees) {
             degree[i as usize] = d;
         }
-        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.particles, &mut degree);
+        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, &mut degree);
         let snapshot: &[u8] = states;
         let degree_now: &[u32] = &degree;
+        let least: Vec<bool> = ctx.map_rows(&work, |i, id, conflicts| {
+            let mine = (degree_now[i], ctx.priority(id));
+            conflicts
+                .iter()
+                .all(|(j, idj)| !undecided(snapshot[j]) || (degree_now[j], ctx.priority(idj)) > mine)
+        });
         let chosen: Vec<u32> = work
-            .par_iter()
-            .copied()
-            .filter(|&i| {
-                let mine = key(i as usize, degree_now);
-                let mut least = true;
-                ctx.for_each_conflict(i as usize, |j| {
-                    if undecided(snapshot[j]) && key(j, degree_now) < mine {
-                        least = false;
-                    }
-                    least
-                });
-                least
-            })
+            .iter()
+            .zip(least)
+            .filter_map(|(&i, l)| l.then_some(i))
             .collect();
         for &i in &chosen {
             states[i as usize] |= state::DECIDED;
         }
-        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.particles, states);
+        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         let snapshot: &[u8] = states;
+        let beaten: Vec<bool> = ctx.map_rows(&work, |i, _, conflicts| {
+            undecided(snapshot[i])
+                && conflicts.iter().any(|(j, _)| {
+                    snapshot[j] & (state::DECIDED | state::DELETED) == state::DECIDED
+                })
+        });
         let doomed: Vec<u32> = work
-            .par_iter()
-            .copied()
-            .filter(|&i| {
-                if !undecided(snapshot[i as usize]) {
-                    return false;
-                }
-                let mut beaten = false;
-                ctx.for_each_conflict(i as usize, |j| {
-                    beaten = snapshot[j] & (state::DECIDED | state::DELETED) == state::DECIDED;
-                    !beaten
-                });
-                beaten
-            })
+            .iter()
+            .zip(beaten)
+            .filter_map(|(&i, b)| b.then_some(i))
             .collect();
         for &i in &doomed {
             states[i as usize] |= state::DECIDED | state::DELETED;
         }
-        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.particles, states);
+        ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         work.retain(|&i| undecided(states[i as usize]));
         let deleted = ctx.comm.sum_u64(doomed.len() as u64);
         after_round(round, deleted, states);

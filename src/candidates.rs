@@ -1,0 +1,292 @@
+//! The candidate store of the deletion stages: what insertion draws and
+//! deletion thins, held compactly because it is the run's largest array
+//! (about 17 candidates per kept sphere).
+//!
+//! Per candidate it holds only its offset in its cell (three `u16`, see
+//! [`insert::coordinate`]) and, when polydisperse, its radius. The cell is
+//! implicit in the sorted storage (`cell_start`), and so is the id: the
+//! `k`-th candidate of global cell `g` is `particle_id(g, k)`. Deletion
+//! states and counts live beside it in the algorithms. The survivors are
+//! turned into a full [`Particles`] store (f64 centres, ids) for the later
+//! stages and the output.
+
+use crate::error::{Error, Result};
+use crate::insert::{self, particle_id, InsertParams};
+use crate::particles::{CellBatch, CellRows, Particles, Radii};
+use crate::plan::Plan;
+use rayon::prelude::*;
+
+/// The candidates a rank holds (owned and halo cells), sorted by local cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidates {
+    /// Offsets in the cell, `OFFSET_BITS` per axis (x, y, z).
+    pub offset: Vec<[u16; 3]>,
+    /// Radii.
+    pub radius: Radii,
+    /// `cell_start[c]..cell_start[c + 1]` are the candidates of local cell `c`.
+    pub cell_start: Vec<u32>,
+}
+
+/// Bytes the store holds per candidate (offsets; radius when polydisperse).
+pub fn bytes_per_candidate(mono: bool) -> f64 {
+    6.0 + if mono { 0.0 } else { 8.0 }
+}
+
+impl CellRows for Candidates {
+    fn cell_start(&self) -> &[u32] {
+        &self.cell_start
+    }
+    fn radii(&self) -> &Radii {
+        &self.radius
+    }
+}
+
+impl Candidates {
+    /// Number of candidates held.
+    pub fn len(&self) -> usize {
+        self.offset.len()
+    }
+
+    /// True when nothing is held.
+    pub fn is_empty(&self) -> bool {
+        self.offset.is_empty()
+    }
+
+    /// The centre of candidate `i` of local cell `c`.
+    #[inline]
+    pub fn centre(&self, plan: &Plan, c: usize, i: usize) -> [f64; 3] {
+        let g = &plan.grid;
+        let lo = g.cell_lo(plan.coords_of_local(c));
+        [0, 1, 2].map(|a| insert::coordinate(lo[a], g.h[a], self.offset[i][a]))
+    }
+
+    /// The global id of candidate `i` of local cell `c`.
+    #[inline]
+    pub fn id(&self, plan: &Plan, c: usize, i: usize) -> u64 {
+        let g = plan.grid.index(plan.coords_of_local(c));
+        particle_id(g, (i - self.cell_start[c] as usize) as u64)
+    }
+
+    /// The local cell holding candidate `i`.
+    pub fn cell_of(&self, i: usize) -> usize {
+        self.cell_start.partition_point(|&s| s as usize <= i) - 1
+    }
+
+    /// The candidates for which `keep` holds, as a full particle store
+    /// (owned and halo cells, in storage order).
+    pub fn survivors(&self, plan: &Plan, keep: impl Fn(usize) -> bool + Sync) -> Particles {
+        let pc = plan.grid.plane_cells();
+        let uniform = match &self.radius {
+            Radii::Uniform(r) => Some(*r),
+            Radii::PerParticle(_) => None,
+        };
+        let batches: Vec<CellBatch> = (0..plan.slots.len())
+            .into_par_iter()
+            .map(|s| {
+                let mut b = CellBatch::default();
+                for c in s * pc..(s + 1) * pc {
+                    let mut kept = 0;
+                    for i in self.cell(c) {
+                        if keep(i) {
+                            b.position.push(self.centre(plan, c, i));
+                            b.id.push(self.id(plan, c, i));
+                            if let Radii::PerParticle(v) = &self.radius {
+                                b.radius.push(v[i]);
+                            }
+                            kept += 1;
+                        }
+                    }
+                    b.counts.push(kept);
+                }
+                b
+            })
+            .collect();
+        Particles::from_batches(batches, plan.local_cells(), uniform)
+    }
+}
+
+impl Candidates {
+    /// A store holding hand-placed spheres (tests): each centre is moved to
+    /// the nearest lattice point of its cell. Returns the store and, for
+    /// each sphere, its row.
+    #[cfg(test)]
+    pub fn from_spheres(plan: &Plan, spheres: &[([f64; 3], f64)]) -> (Self, Vec<usize>) {
+        let g = &plan.grid;
+        let mut order: Vec<(usize, usize)> = spheres
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (plan.local_of_coords(g.coords_of(&s.0)).unwrap(), k))
+            .collect();
+        order.sort_unstable();
+        let mut store = Candidates {
+            offset: Vec::new(),
+            radius: Radii::PerParticle(Vec::new()),
+            cell_start: vec![0; plan.local_cells() + 1],
+        };
+        let mut row_of = vec![0; spheres.len()];
+        for &(c, k) in &order {
+            let lo = g.cell_lo(plan.coords_of_local(c));
+            let q = [0, 1, 2].map(|a| {
+                let t = (spheres[k].0[a] - lo[a]) / g.h[a] * 65536.0;
+                t.floor().clamp(0.0, 65535.0) as u16
+            });
+            row_of[k] = store.offset.len();
+            store.offset.push(q);
+            if let Radii::PerParticle(v) = &mut store.radius {
+                v.push(spheres[k].1);
+            }
+            store.cell_start[c + 1] += 1;
+        }
+        for c in 0..plan.local_cells() {
+            store.cell_start[c + 1] += store.cell_start[c];
+        }
+        (store, row_of)
+    }
+}
+
+/// Draws the candidates of every local cell (owned and halo) into the
+/// compact store. Two passes over the per-cell streams (count, then fill)
+/// allocate the store once at its exact size: no growth, no transient copy.
+pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
+    let grid = &plan.grid;
+    let lambda = params.mean_per_cell(grid);
+    let mono = params.sizes.is_mono();
+    let pc = grid.plane_cells();
+    let slots = plan.slots.len();
+    let counts: Vec<u32> = (0..slots * pc)
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|c| {
+            let mut n = 0u32;
+            insert::draw_cell(grid, params, lambda, plan.coords_of_local(c), |_| n += 1);
+            n
+        })
+        .collect();
+    let mut cell_start = Vec::with_capacity(counts.len() + 1);
+    let mut total = 0u64;
+    for &n in &counts {
+        cell_start.push(total as u32);
+        total += n as u64;
+    }
+    drop(counts);
+    if total > u32::MAX as u64 {
+        return Err(Error::invalid(
+            "number of ranks",
+            format!(
+                "{total} candidates on rank {}, more than the {} one rank can index; use more ranks",
+                plan.rank,
+                u32::MAX
+            ),
+        ));
+    }
+    cell_start.push(total as u32);
+    let n = total as usize;
+    let mut offset = try_filled(n, [0u16; 3])?;
+    let mut radii = if mono { Vec::new() } else { try_filled(n, 0.0)? };
+    // Fill plane by plane, each plane's rows a disjoint slice.
+    let mut offset_parts = Vec::with_capacity(slots);
+    let mut radius_parts = Vec::with_capacity(slots);
+    let (mut orest, mut rrest) = (offset.as_mut_slice(), radii.as_mut_slice());
+    for s in 0..slots {
+        let len = (cell_start[(s + 1) * pc] - cell_start[s * pc]) as usize;
+        let (o, tail) = orest.split_at_mut(len);
+        orest = tail;
+        offset_parts.push(o);
+        if mono {
+            radius_parts.push(&mut [][..]);
+        } else {
+            let (r, tail) = rrest.split_at_mut(len);
+            rrest = tail;
+            radius_parts.push(r);
+        }
+    }
+    offset_parts
+        .into_par_iter()
+        .zip(radius_parts)
+        .enumerate()
+        .for_each(|(s, (o, r))| {
+            let mut w = 0;
+            for c in s * pc..(s + 1) * pc {
+                insert::draw_cell(grid, params, lambda, plan.coords_of_local(c), |d| {
+                    o[w] = d.offset;
+                    if !mono {
+                        r[w] = d.r;
+                    }
+                    w += 1;
+                });
+            }
+        });
+    Ok(Candidates {
+        offset,
+        radius: if mono {
+            Radii::Uniform(params.sizes.r_max())
+        } else {
+            Radii::PerParticle(radii)
+        },
+        cell_start,
+    })
+}
+
+/// A vector of `n` copies of `value`, or an error (not an abort) when the
+/// memory cannot be had.
+pub fn try_filled<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::OutOfMemory(format!(
+            "cannot allocate {:.2} GiB for {n} candidates; use more ranks or a smaller scene",
+            (n * std::mem::size_of::<T>()) as f64 / 2f64.powi(30)
+        ))
+    })?;
+    v.resize(n, value);
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::CellGrid;
+    use crate::psd::SizeDistribution;
+
+    /// The compact store holds exactly the candidates of the full store:
+    /// same centres (bits), radii and ids, on one rank and split over three.
+    #[test]
+    fn compact_store_matches_the_full_draw() {
+        for (periodic, psd) in [(true, "uniform:0.5,1"), (false, "uniform:0.5,1")] {
+            let sizes = SizeDistribution::parse(psd, None).unwrap();
+            let grid = CellGrid::new([1.0, -2.0, 0.0], [12.0, 8.0, 6.0], [periodic; 3], 2.0);
+            let params = InsertParams {
+                seed: 4,
+                sizes: &sizes,
+                insertion_fraction: 2.0,
+            };
+            for ranks in [1, 3] {
+                for rank in 0..ranks {
+                    let plan = Plan::new(grid.clone(), rank, ranks).unwrap();
+                    let full = insert::insert(&plan, &params);
+                    let compact = insert(&plan, &params).unwrap();
+                    assert_eq!(compact.cell_start, full.cell_start);
+                    let back = compact.survivors(&plan, |_| true);
+                    assert_eq!(back, full);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn cell_of_inverts_cell_start() {
+        let sizes = SizeDistribution::Mono(1.0);
+        let grid = CellGrid::new([0.0; 3], [9.0; 3], [true; 3], 2.0);
+        let plan = Plan::new(grid, 0, 1).unwrap();
+        let params = InsertParams {
+            seed: 1,
+            sizes: &sizes,
+            insertion_fraction: 1.0,
+        };
+        let c = insert(&plan, &params).unwrap();
+        for cell in 0..plan.local_cells() {
+            for i in c.cell(cell) {
+                assert_eq!(c.cell_of(i), cell);
+            }
+        }
+    }
+}
