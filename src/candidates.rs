@@ -19,8 +19,9 @@ use rayon::prelude::*;
 /// The candidates a rank holds (owned and halo cells), sorted by local cell.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidates {
-    /// Offsets in the cell, `OFFSET_BITS` per axis (x, y, z).
-    pub offset: Vec<[u16; 3]>,
+    /// Offsets in the cell, `OFFSET_BITS` per axis: one array per axis
+    /// (x, y, z), so the kernels read each contiguously.
+    pub offset: [Vec<u16>; 3],
     /// Radii.
     pub radius: Radii,
     /// `cell_start[c]..cell_start[c + 1]` are the candidates of local cell `c`.
@@ -28,7 +29,7 @@ pub struct Candidates {
 }
 
 /// Bytes the store holds per candidate (offsets; radius when polydisperse).
-pub fn bytes_per_candidate(mono: bool) -> f64 {
+pub const fn bytes_per_candidate(mono: bool) -> f64 {
     6.0 + if mono { 0.0 } else { 8.0 }
 }
 
@@ -44,12 +45,12 @@ impl CellRows for Candidates {
 impl Candidates {
     /// Number of candidates held.
     pub fn len(&self) -> usize {
-        self.offset.len()
+        self.offset[0].len()
     }
 
     /// True when nothing is held.
     pub fn is_empty(&self) -> bool {
-        self.offset.is_empty()
+        self.offset[0].is_empty()
     }
 
     /// The centre of candidate `i` of local cell `c`.
@@ -57,7 +58,7 @@ impl Candidates {
     pub fn centre(&self, plan: &Plan, c: usize, i: usize) -> [f64; 3] {
         let g = &plan.grid;
         let lo = g.cell_lo(plan.coords_of_local(c));
-        [0, 1, 2].map(|a| insert::coordinate(lo[a], g.h[a], self.offset[i][a]))
+        [0, 1, 2].map(|a| insert::coordinate(lo[a], g.h[a], self.offset[a][i]))
     }
 
     /// The global id of candidate `i` of local cell `c`.
@@ -119,7 +120,7 @@ impl Candidates {
             .collect();
         order.sort_unstable();
         let mut store = Candidates {
-            offset: Vec::new(),
+            offset: Default::default(),
             radius: Radii::PerParticle(Vec::new()),
             cell_start: vec![0; plan.local_cells() + 1],
         };
@@ -130,8 +131,10 @@ impl Candidates {
                 let t = (spheres[k].0[a] - lo[a]) / g.h[a] * 65536.0;
                 t.floor().clamp(0.0, 65535.0) as u16
             });
-            row_of[k] = store.offset.len();
-            store.offset.push(q);
+            row_of[k] = store.len();
+            for a in 0..3 {
+                store.offset[a].push(q[a]);
+            }
             if let Radii::PerParticle(v) = &mut store.radius {
                 v.push(spheres[k].1);
             }
@@ -181,34 +184,29 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
     }
     cell_start.push(total as u32);
     let n = total as usize;
-    let mut offset = try_filled(n, [0u16; 3])?;
+    let mut offset = [try_filled(n, 0u16)?, try_filled(n, 0u16)?, try_filled(n, 0u16)?];
     let mut radii = if mono { Vec::new() } else { try_filled(n, 0.0)? };
-    // Fill plane by plane, each plane's rows a disjoint slice.
-    let mut offset_parts = Vec::with_capacity(slots);
-    let mut radius_parts = Vec::with_capacity(slots);
-    let (mut orest, mut rrest) = (offset.as_mut_slice(), radii.as_mut_slice());
-    for s in 0..slots {
-        let len = (cell_start[(s + 1) * pc] - cell_start[s * pc]) as usize;
-        let (o, tail) = orest.split_at_mut(len);
-        orest = tail;
-        offset_parts.push(o);
-        if mono {
-            radius_parts.push(&mut [][..]);
-        } else {
-            let (r, tail) = rrest.split_at_mut(len);
-            rrest = tail;
-            radius_parts.push(r);
-        }
-    }
-    offset_parts
+    // Fill plane by plane, each plane's rows a disjoint slice of each array.
+    let lens: Vec<usize> = (0..slots)
+        .map(|s| (cell_start[(s + 1) * pc] - cell_start[s * pc]) as usize)
+        .collect();
+    let [ox, oy, oz] = &mut offset;
+    let parts = split_rows(ox, &lens)
+        .into_iter()
+        .zip(split_rows(oy, &lens))
+        .zip(split_rows(oz, &lens))
+        .zip(split_rows(&mut radii, if mono { &[] } else { &lens }).into_iter().chain(std::iter::repeat_with(|| &mut [][..])));
+    let parts: Vec<_> = parts.collect();
+    parts
         .into_par_iter()
-        .zip(radius_parts)
         .enumerate()
-        .for_each(|(s, (o, r))| {
+        .for_each(|(s, (((x, y), z), r))| {
             let mut w = 0;
             for c in s * pc..(s + 1) * pc {
                 insert::draw_cell(grid, params, lambda, plan.coords_of_local(c), |d| {
-                    o[w] = d.offset;
+                    x[w] = d.offset[0];
+                    y[w] = d.offset[1];
+                    z[w] = d.offset[2];
                     if !mono {
                         r[w] = d.r;
                     }
@@ -225,6 +223,17 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         },
         cell_start,
     })
+}
+
+/// `v` cut into consecutive slices of the given lengths.
+fn split_rows<'a, T>(mut v: &'a mut [T], lens: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(lens.len());
+    for &len in lens {
+        let (head, tail) = v.split_at_mut(len);
+        out.push(head);
+        v = tail;
+    }
+    out
 }
 
 /// A vector of `n` copies of `value`, or an error (not an abort) when the

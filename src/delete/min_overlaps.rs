@@ -158,16 +158,29 @@ fn run_with<C: Count>(
                             return None;
                         }
                     }
-                    Some(present >= m)
+                    let delete = present >= m;
+                    if delete {
+                        // The counts of the owned neighbours still present
+                        // fall now (the rule itself recounts, from states).
+                        for (j, _) in conflicts.iter() {
+                            if owned.contains(&j) && alive(load(s, j)) {
+                                slot(j).decrement();
+                            }
+                        }
+                    }
+                    Some(delete)
                 },
             );
         }
-        // Every candidate deleted this round, owned or ghost, lowers the
-        // counts of its owned neighbours still present.
-        let gone = |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
-        {
+        // Every ghost deleted this round lowers the counts of its owned
+        // neighbours still present.
+        let gone = |s: u8| {
+            s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED)
+        };
+        let owned_cells = plan.owned_cells();
+        for halo in [0..owned_cells.start, owned_cells.end..plan.local_cells()] {
             let snapshot: &[u8] = states;
-            ctx.for_each_cell(0..plan.local_cells(), |nb, c| {
+            ctx.for_each_cell(halo, |nb, c| {
                 ctx.visit_cell(
                     nb,
                     c,

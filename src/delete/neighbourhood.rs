@@ -15,6 +15,11 @@ use crate::plan::Plan;
 
 /// One lattice unit in cell edges.
 const UNIT: f64 = (1u64 << OFFSET_BITS) as f64;
+/// Entries tested together (a bit mask each): a fixed-length inner loop
+/// the compiler turns into vector instructions.
+const BLOCK: usize = 8;
+/// A padding coordinate beyond any reach.
+const FAR: f64 = 1e30;
 
 /// What decides a conflict: overlaps up to `threshold` of the smaller
 /// radius are tolerated.
@@ -33,7 +38,10 @@ pub struct Neighbourhood {
     z: Vec<f64>,
     r: Vec<f64>,
     row: Vec<u32>,
-    id: Vec<u64>,
+    /// Which gathered cell each entry comes from (index into `segments`).
+    segment: Vec<u8>,
+    /// (global cell index, first row) of each gathered cell.
+    segments: Vec<(u64, u32)>,
     /// Entries of the centre cell.
     centre: std::ops::Range<usize>,
     hits: Vec<u32>,
@@ -52,7 +60,7 @@ impl<'a> Conflicts<'a> {
         let nb = self.nb;
         self.hits
             .iter()
-            .map(move |&e| (nb.row[e as usize] as usize, nb.id[e as usize]))
+            .map(move |&e| nb.entry(e as usize))
     }
 
     /// Number of conflicts.
@@ -102,7 +110,8 @@ impl Neighbourhood {
         self.z.clear();
         self.r.clear();
         self.row.clear();
-        self.id.clear();
+        self.segment.clear();
+        self.segments.clear();
         let g = &plan.grid;
         let cc = plan.coords_of_local(c);
         let (nx, lx) = axis_neighbours(plan, 0, cc[0]);
@@ -119,13 +128,16 @@ impl Neighbourhood {
                     let key = g.index([x, y, z]);
                     let base = [ox as f64 * UNIT, oy as f64 * UNIT, oz as f64 * UNIT];
                     // Exact-size extends, one array at a time: tight loops.
-                    let q = &store.offset[rows.clone()];
-                    self.x.extend(q.iter().map(|q| base[0] + q[0] as f64));
-                    self.y.extend(q.iter().map(|q| base[1] + q[1] as f64));
-                    self.z.extend(q.iter().map(|q| base[2] + q[2] as f64));
+                    for (out, (q, b)) in [&mut self.x, &mut self.y, &mut self.z]
+                        .into_iter()
+                        .zip(store.offset.iter().zip(base))
+                    {
+                        out.extend(q[rows.clone()].iter().map(|&q| b + q as f64));
+                    }
                     self.row.extend(rows.clone().map(|i| i as u32));
-                    self.id
-                        .extend((0..rows.len() as u64).map(|k| particle_id(key, k)));
+                    let seg = self.segments.len() as u8;
+                    self.segments.push((key, rows.start as u32));
+                    self.segment.extend(std::iter::repeat_n(seg, rows.len()));
                     if let Radii::PerParticle(v) = &store.radius {
                         self.r.extend_from_slice(&v[rows]);
                     }
@@ -135,7 +147,18 @@ impl Neighbourhood {
                 }
             }
         }
-        self.hits.resize(self.row.len(), 0);
+        // Pad to whole blocks with entries beyond any reach.
+        let n = self.row.len();
+        let padded = n.div_ceil(BLOCK) * BLOCK;
+        for v in [&mut self.x, &mut self.y, &mut self.z] {
+            v.resize(padded, FAR);
+        }
+        if !self.r.is_empty() {
+            self.r.resize(padded, 0.0);
+        }
+        if self.hits.len() < n {
+            self.hits.resize(n, 0);
+        }
     }
 
     /// Entries of the centre cell: `entry - centre().start` is the row's
@@ -147,7 +170,9 @@ impl Neighbourhood {
     /// Row and id of entry `e`.
     #[inline]
     pub fn entry(&self, e: usize) -> (usize, u64) {
-        (self.row[e] as usize, self.id[e])
+        let row = self.row[e];
+        let (key, first) = self.segments[self.segment[e] as usize];
+        (row as usize, particle_id(key, (row - first) as u64))
     }
 
     /// The candidates that overlap entry `e` by more than the threshold.
@@ -178,24 +203,38 @@ impl Neighbourhood {
     }
 
     /// Writes the entries within `limit2(j, e)` (squared distance) of entry
-    /// `e` to `hits` and returns how many there are. Branch-free: every
-    /// entry is stored, and the count advances only on a hit.
+    /// `e` to `hits` and returns how many there are. Blocks of `BLOCK`
+    /// entries are tested without branches into a bit mask; only the hits
+    /// are then written out.
     #[inline(always)]
     fn scan(&mut self, e: usize, step: [f64; 3], limit2: impl Fn(usize, usize) -> f64) -> usize {
         let n = self.row.len();
-        let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
-        let hits = &mut self.hits[..n];
-        let (xi, yi, zi) = (xs[e], ys[e], zs[e]);
+        let padded = self.x.len();
+        let (xi, yi, zi) = (self.x[e], self.y[e], self.z[e]);
         let mut count = 0;
-        for j in 0..n {
-            let dx = (xs[j] - xi) * step[0];
-            let dy = (ys[j] - yi) * step[1];
-            let dz = (zs[j] - zi) * step[2];
-            let d2 = dx * dx + dy * dy + dz * dz;
-            let hit = (d2 < limit2(j, e)) & (j != e);
-            hits[count.min(n - 1)] = j as u32;
-            count += hit as usize;
+        for base in (0..padded).step_by(BLOCK) {
+            let xs: &[f64; BLOCK] = self.x[base..base + BLOCK].try_into().unwrap();
+            let ys: &[f64; BLOCK] = self.y[base..base + BLOCK].try_into().unwrap();
+            let zs: &[f64; BLOCK] = self.z[base..base + BLOCK].try_into().unwrap();
+            let mut mask = 0u32;
+            for k in 0..BLOCK {
+                let dx = (xs[k] - xi) * step[0];
+                let dy = (ys[k] - yi) * step[1];
+                let dz = (zs[k] - zi) * step[2];
+                let d2 = dx * dx + dy * dy + dz * dz;
+                mask |= ((d2 < limit2(base + k, e)) as u32) << k;
+            }
+            if (base..base + BLOCK).contains(&e) {
+                mask &= !(1 << (e - base));
+            }
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                self.hits[count] = (base + k) as u32;
+                count += 1;
+                mask &= mask - 1;
+            }
         }
+        debug_assert!(count <= n);
         count
     }
 }
