@@ -3,10 +3,10 @@
 //! radius 1, insertion fraction 5).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use packgen::candidates::insert;
 use packgen::comm::Local;
 use packgen::delete::{greedy, min_overlaps, priority, Context};
 use packgen::grid::CellGrid;
-use packgen::candidates::insert;
 use packgen::insert::InsertParams;
 use packgen::plan::Plan;
 use packgen::psd::SizeDistribution;

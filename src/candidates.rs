@@ -132,8 +132,8 @@ impl Candidates {
                 t.floor().clamp(0.0, 65535.0) as u16
             });
             row_of[k] = store.len();
-            for a in 0..3 {
-                store.offset[a].push(q[a]);
+            for (axis, q) in store.offset.iter_mut().zip(q) {
+                axis.push(q);
             }
             if let Radii::PerParticle(v) = &mut store.radius {
                 v.push(spheres[k].1);
@@ -184,8 +184,16 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
     }
     cell_start.push(total as u32);
     let n = total as usize;
-    let mut offset = [try_filled(n, 0u16)?, try_filled(n, 0u16)?, try_filled(n, 0u16)?];
-    let mut radii = if mono { Vec::new() } else { try_filled(n, 0.0)? };
+    let mut offset = [
+        try_filled(n, 0u16)?,
+        try_filled(n, 0u16)?,
+        try_filled(n, 0u16)?,
+    ];
+    let mut radii = if mono {
+        Vec::new()
+    } else {
+        try_filled(n, 0.0)?
+    };
     // Fill plane by plane, each plane's rows a disjoint slice of each array.
     let lens: Vec<usize> = (0..slots)
         .map(|s| (cell_start[(s + 1) * pc] - cell_start[s * pc]) as usize)
@@ -195,7 +203,11 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         .into_iter()
         .zip(split_rows(oy, &lens))
         .zip(split_rows(oz, &lens))
-        .zip(split_rows(&mut radii, if mono { &[] } else { &lens }).into_iter().chain(std::iter::repeat_with(|| &mut [][..])));
+        .zip(
+            split_rows(&mut radii, if mono { &[] } else { &lens })
+                .into_iter()
+                .chain(std::iter::repeat_with(|| &mut [][..])),
+        );
     let parts: Vec<_> = parts.collect();
     parts
         .into_par_iter()

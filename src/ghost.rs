@@ -83,12 +83,7 @@ fn exchange(plan: &Plan, comm: &dyn Comm, payload: impl Fn(usize) -> Vec<u8>) ->
 
 /// Overwrites the halo entries of `data` (one value per held particle) with
 /// the values their owners hold.
-pub fn refresh_halo<T: Wire>(
-    plan: &Plan,
-    comm: &dyn Comm,
-    rows: &impl CellRows,
-    data: &mut [T],
-) {
+pub fn refresh_halo<T: Wire>(plan: &Plan, comm: &dyn Comm, rows: &impl CellRows, data: &mut [T]) {
     if plan.lower_rank.is_none() && plan.upper_rank.is_none() {
         return;
     }

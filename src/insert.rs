@@ -132,7 +132,11 @@ pub fn draw_cell(
     for _ in 0..count {
         let r = params.sizes.sample(&mut stream);
         let bits = stream.next_u64();
-        let offset = [(bits >> 48) as u16, (bits >> 32) as u16, (bits >> 16) as u16];
+        let offset = [
+            (bits >> 48) as u16,
+            (bits >> 32) as u16,
+            (bits >> 16) as u16,
+        ];
         let centre = [0, 1, 2].map(|a| coordinate(lo[a], grid.h[a], offset[a]));
         if fits_walls(grid, &centre, r) {
             emit(Draw {

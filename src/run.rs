@@ -66,6 +66,27 @@ fn available_memory() -> Option<f64> {
     Some(kib * 1024.0)
 }
 
+/// Most candidates one rank may be expected to hold: the compact store
+/// indexes a rank's rows in 32 bits, and the margin covers the spread of
+/// the Poisson counts (the exact count is checked again after drawing).
+pub const MAX_ROWS_PER_RANK: f64 = 0.95 * u32::MAX as f64;
+
+/// Refuses a scene whose expected candidates per rank exceed
+/// [`MAX_ROWS_PER_RANK`], naming the number of ranks that would do.
+pub fn check_rank_rows(candidates: f64, ranks: usize) -> Result<()> {
+    let per_rank = candidates / ranks as f64;
+    if per_rank > MAX_ROWS_PER_RANK {
+        return Err(Error::invalid(
+            "number of ranks",
+            format!(
+                "about {per_rank:.3e} candidates per rank, more than one rank can index ({MAX_ROWS_PER_RANK:.3e}); use at least {} ranks",
+                (candidates / MAX_ROWS_PER_RANK).ceil()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Refuses scenes whose candidates would not fit in memory or in the id
 /// layout, before anything is allocated.
 fn check_size(
@@ -93,18 +114,7 @@ fn check_size(
     }
     let candidates = per_cell * grid.cells() as f64;
     let per_rank = candidates / ranks as f64;
-    // The compact store indexes a rank's candidates in 32 bits; the margin
-    // covers the spread of the Poisson counts (exactly checked after drawing).
-    if per_rank > 0.95 * u32::MAX as f64 {
-        return Err(Error::invalid(
-            "number of ranks",
-            format!(
-                "about {per_rank:.3e} candidates per rank, more than one rank can index ({:.3e}); use at least {} ranks",
-                0.95 * u32::MAX as f64,
-                (candidates / (0.95 * u32::MAX as f64)).ceil()
-            ),
-        ));
-    }
+    check_rank_rows(candidates, ranks)?;
     let bytes = per_rank * bytes_per_candidate;
     // Every rank must take the same decision: use the least memory any rank sees.
     let avail = comm.min_f64(available_memory().unwrap_or(f64::INFINITY));
@@ -540,4 +550,26 @@ pub fn summary_text(scene: &Scene, s: &Summary) -> String {
     }
     out += &format!("\n  output             {}\n", scene.output.display());
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The 32-bit row index of a rank: refused just above the limit, with
+    /// the number of ranks that fits; accepted at it.
+    #[test]
+    fn rows_per_rank_boundary() {
+        assert!(check_rank_rows(MAX_ROWS_PER_RANK, 1).is_ok());
+        assert!(check_rank_rows(2.0 * MAX_ROWS_PER_RANK, 2).is_ok());
+        let e = check_rank_rows(MAX_ROWS_PER_RANK * 1.0001, 1).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        let text = e.to_string();
+        assert!(
+            text.contains("number of ranks") && text.contains("at least 2 ranks"),
+            "{text}"
+        );
+        let e = check_rank_rows(1.7e9 * 6.0, 2).unwrap_err();
+        assert!(e.to_string().contains("at least 3 ranks"), "{e}");
+    }
 }

@@ -111,7 +111,10 @@ fn run_with<C: Count>(
                 c,
                 |i| alive(snapshot[i]),
                 |i, _, conflicts| {
-                    let n = conflicts.iter().filter(|&(j, _)| alive(snapshot[j])).count();
+                    let n = conflicts
+                        .iter()
+                        .filter(|&(j, _)| alive(snapshot[j]))
+                        .count();
                     slot(i).set(n as u32);
                 },
             )
@@ -174,9 +177,8 @@ fn run_with<C: Count>(
         }
         // Every ghost deleted this round lowers the counts of its owned
         // neighbours still present.
-        let gone = |s: u8| {
-            s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED)
-        };
+        let gone =
+            |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
         let owned_cells = plan.owned_cells();
         for halo in [0..owned_cells.start, owned_cells.end..plan.local_cells()] {
             let snapshot: &[u8] = states;

@@ -58,9 +58,7 @@ impl<'a> Conflicts<'a> {
     #[inline]
     pub fn iter(&self) -> impl Iterator<Item = (usize, u64)> + 'a {
         let nb = self.nb;
-        self.hits
-            .iter()
-            .map(move |&e| nb.entry(e as usize))
+        self.hits.iter().map(move |&e| nb.entry(e as usize))
     }
 
     /// Number of conflicts.

@@ -30,7 +30,10 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
         round += 1;
         let snapshot: &[u8] = states;
         let degrees: Vec<u32> = ctx.map_rows(&work, |_, _, conflicts| {
-            conflicts.iter().filter(|&(j, _)| undecided(snapshot[j])).count() as u32
+            conflicts
+                .iter()
+                .filter(|&(j, _)| undecided(snapshot[j]))
+                .count() as u32
         });
         for (&i, d) in work.iter().zip(degrees) {
             degree[i as usize] = d;
@@ -40,9 +43,9 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
         let degree_now: &[u32] = &degree;
         let least: Vec<bool> = ctx.map_rows(&work, |i, id, conflicts| {
             let mine = (degree_now[i], ctx.priority(id));
-            conflicts
-                .iter()
-                .all(|(j, idj)| !undecided(snapshot[j]) || (degree_now[j], ctx.priority(idj)) > mine)
+            conflicts.iter().all(|(j, idj)| {
+                !undecided(snapshot[j]) || (degree_now[j], ctx.priority(idj)) > mine
+            })
         });
         let chosen: Vec<u32> = work
             .iter()
@@ -56,9 +59,9 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
         let snapshot: &[u8] = states;
         let beaten: Vec<bool> = ctx.map_rows(&work, |i, _, conflicts| {
             undecided(snapshot[i])
-                && conflicts.iter().any(|(j, _)| {
-                    snapshot[j] & (state::DECIDED | state::DELETED) == state::DECIDED
-                })
+                && conflicts
+                    .iter()
+                    .any(|(j, _)| snapshot[j] & (state::DECIDED | state::DELETED) == state::DECIDED)
         });
         let doomed: Vec<u32> = work
             .iter()

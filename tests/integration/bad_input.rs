@@ -52,6 +52,12 @@ fn sizes_and_box() {
         &["--box", "10,10,10", "--radius", "3", "--periodic", "x"],
         "--box",
     );
+    // About 4.9e9 candidates: more rows than one rank indexes in 32 bits,
+    // refused before anything is drawn.
+    refused(
+        &["--box", "1.6,1.6,1.6", "--radius", "0.001"],
+        "number of ranks",
+    );
 }
 
 #[test]
