@@ -94,7 +94,11 @@ impl Fire {
         let one = self.one;
         let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
         let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
-        let fixed = |x: f64, s: f64| -> u64 { (x * s).min(one) as u64 };
+        // At most `one`; NaN (0 times an infinite scale) counts as 0.
+        let fixed = |x: f64, s: f64| -> u64 {
+            let y = x * s;
+            (if y >= one { one } else { y }) as u64
+        };
         let (pos, neg, f2, v2) = work
             .terms
             .par_iter()

@@ -31,19 +31,6 @@ impl NeighbourList {
     fn of(&self, k: usize) -> &[u32] {
         &self.idx[self.start[k]..self.start[k + 1]]
     }
-
-    /// The raw rows (benchmarks).
-    #[cfg(test)]
-    #[allow(dead_code)]
-    pub(super) fn raw(&self) -> (&[usize], &[u32]) {
-        (&self.start, &self.idx)
-    }
-
-    /// Total entries.
-    #[allow(dead_code)]
-    pub(super) fn entries(&self) -> usize {
-        self.idx.len()
-    }
 }
 
 /// The minimum-image separation of `CellGrid::delta`, bit for bit, written
@@ -301,8 +288,14 @@ fn forces_with<const MONO: bool>(
     work.force.resize(n, [0.0; 3]);
     work.terms.resize(n, [0.0; 3]);
     let (pos, list, vel, inv_mass) = (&work.pos, &work.list, &work.vel, &work.inv_mass);
-    let ids = &particles.id;
-    let inflate = geo.inflate;
+    let near_face = &work.near_face;
+    let pair = PairLaw {
+        pos,
+        ids: &particles.id,
+        inflate: geo.inflate,
+        seed,
+        radius: &radius,
+    };
     work.force
         .par_iter_mut()
         .zip(work.terms.par_iter_mut())
@@ -310,65 +303,14 @@ fn forces_with<const MONO: bool>(
         .with_min_len(512)
         .map(|(k, (f, t))| {
             let i = owned.start + k;
-            let (pi, ri, idi) = (pos[i], radius(i), ids[i]);
-            // Branch-free over the candidates: while overlaps are large about
-            // half of them touch, a coin flip for a branch predictor. A
-            // coincident pair (d = 0) spoils this sum and takes the slow path.
-            let mut acc = [0.0f64; 3];
-            let mut worst = 0.0f64;
-            let mut nearest = f64::INFINITY;
-            let mut pairs = 0u64;
-            let mut coincident = false;
-            for &j in list.of(k) {
-                let j = j as usize;
-                let rj = radius(j);
-                let d = image.delta(&pos[j], &pi);
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let sum = ri + rj;
-                let contact = sum * inflate;
-                let dist = d2.sqrt();
-                let s = if d2 < contact * contact {
-                    contact / dist - 1.0
-                } else {
-                    0.0
-                };
-                acc[0] += s * d[0];
-                acc[1] += s * d[1];
-                acc[2] += s * d[2];
-                coincident |= d2 == 0.0;
-                if MONO {
-                    nearest = nearest.min(dist);
-                } else {
-                    worst = worst.max((sum - dist) / ri.min(rj));
-                }
-                pairs += (dist < sum) as u64 & (ids[j] > idi) as u64;
-            }
-            if MONO && nearest < 2.0 * ri {
-                worst = (2.0 * ri - nearest) / ri;
-            }
-            if coincident {
-                acc = [0.0; 3];
-                for &j in list.of(k) {
-                    let j = j as usize;
-                    let contact = (ri + radius(j)) * inflate;
-                    let d = image.delta(&pos[j], &pi);
-                    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                    if d2 >= contact * contact {
-                        continue;
-                    }
-                    let (s, u) = if d2 > 0.0 {
-                        let dist = d2.sqrt();
-                        (contact / dist - 1.0, d)
-                    } else {
-                        let idj = ids[j];
-                        let u = tie_direction(seed, idi.min(idj), idi.max(idj));
-                        (if idi < idj { contact } else { -contact }, u)
-                    };
-                    acc[0] += s * u[0];
-                    acc[1] += s * u[1];
-                    acc[2] += s * u[2];
-                }
-            }
+            // Away from periodic faces no pair needs the minimum image.
+            let (acc, worst, pairs) = if near_face[k] {
+                pair.particle::<MONO>(i, list.of(k), |a, b| image.delta(a, b))
+            } else {
+                pair.particle::<MONO>(i, list.of(k), |a, b| {
+                    [b[0] - a[0], b[1] - a[1], b[2] - a[2]]
+                })
+            };
             *f = acc;
             let v = vel[k];
             let m_inv = inv_mass[k];
@@ -383,4 +325,88 @@ fn forces_with<const MONO: bool>(
             }
         })
         .reduce(Overlaps::default, Overlaps::merge)
+}
+
+/// The pair force and overlap figures of one particle.
+struct PairLaw<'a, R> {
+    pos: &'a [[f64; 3]],
+    ids: &'a [u64],
+    inflate: f64,
+    seed: u64,
+    radius: &'a R,
+}
+
+impl<R: Fn(usize) -> f64> PairLaw<'_, R> {
+    /// Force on held particle `i` from the candidates `list` (separations by
+    /// `delta(from, to)`), its largest real overlap (relative) and the
+    /// overlapping pairs it counts (those with a larger id).
+    #[inline(always)]
+    fn particle<const MONO: bool>(
+        &self,
+        i: usize,
+        list: &[u32],
+        delta: impl Fn(&[f64; 3], &[f64; 3]) -> [f64; 3],
+    ) -> ([f64; 3], f64, u64) {
+        let (pos, ids, radius, inflate) = (self.pos, self.ids, self.radius, self.inflate);
+        let (pi, ri, idi) = (pos[i], radius(i), ids[i]);
+        // Branch-free over the candidates: while overlaps are large about
+        // half of them touch, a coin flip for a branch predictor. A
+        // coincident pair (d = 0) spoils this sum and takes the slow path.
+        let mut acc = [0.0f64; 3];
+        let mut worst = 0.0f64;
+        let mut nearest = f64::INFINITY;
+        let mut pairs = 0u64;
+        let mut coincident = false;
+        for &j in list {
+            let j = j as usize;
+            let rj = radius(j);
+            let d = delta(&pos[j], &pi);
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let sum = ri + rj;
+            let contact = sum * inflate;
+            let dist = d2.sqrt();
+            let s = if d2 < contact * contact {
+                contact / dist - 1.0
+            } else {
+                0.0
+            };
+            acc[0] += s * d[0];
+            acc[1] += s * d[1];
+            acc[2] += s * d[2];
+            coincident |= d2 == 0.0;
+            if MONO {
+                nearest = nearest.min(dist);
+            } else {
+                worst = worst.max((sum - dist) / ri.min(rj));
+            }
+            pairs += (dist < sum) as u64 & (ids[j] > idi) as u64;
+        }
+        if MONO && nearest < 2.0 * ri {
+            worst = (2.0 * ri - nearest) / ri;
+        }
+        if coincident {
+            acc = [0.0; 3];
+            for &j in list {
+                let j = j as usize;
+                let contact = (ri + radius(j)) * inflate;
+                let d = delta(&pos[j], &pi);
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                if d2 >= contact * contact {
+                    continue;
+                }
+                let (s, u) = if d2 > 0.0 {
+                    let dist = d2.sqrt();
+                    (contact / dist - 1.0, d)
+                } else {
+                    let idj = ids[j];
+                    let u = tie_direction(self.seed, idi.min(idj), idi.max(idj));
+                    (if idi < idj { contact } else { -contact }, u)
+                };
+                acc[0] += s * u[0];
+                acc[1] += s * u[1];
+                acc[2] += s * u[2];
+            }
+        }
+        (acc, worst, pairs)
+    }
 }

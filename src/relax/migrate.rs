@@ -63,6 +63,22 @@ pub(super) fn max_drift(plan: &Plan, particles: &Particles, work: &Work, geo: &G
         .reduce(|| 0.0, f64::max)
 }
 
+/// For each owned particle, whether its cell is within one cell of a
+/// periodic face. A particle drifts less than a cell from its bin, so the
+/// pairs of the others lie in one image of the box: their separation needs
+/// no minimum-image correction.
+fn near_faces(plan: &Plan, particles: &Particles) -> Vec<bool> {
+    let g = &plan.grid;
+    let mut out = Vec::with_capacity(particles.owned(plan).len());
+    for c in plan.owned_cells() {
+        let cc = plan.coords_of_local(c);
+        let near =
+            (0..3).any(|a| g.periodic[a] && (g.n[a] <= 4 || cc[a] <= 1 || cc[a] + 2 >= g.n[a]));
+        out.extend(std::iter::repeat_n(near, particles.cell(c).len()));
+    }
+    out
+}
+
 /// Where an owned particle goes: a local owned cell, or a neighbour rank.
 enum Destination {
     Cell(u32),
@@ -237,5 +253,6 @@ pub(super) fn rebin(
         .owned(plan)
         .map(|i| 1.0 / fire::mass(particles.r(i), geo.r_min))
         .collect();
+    work.near_face = near_faces(plan, particles);
     work.list = forces::build_list(plan, particles, &work.pos, geo);
 }

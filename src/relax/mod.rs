@@ -99,13 +99,15 @@ pub struct RelaxOutcome {
 struct Geometry {
     /// The energy sees radii `r * inflate`.
     inflate: f64,
-    /// A particle of radius `r` may drift `min(skin * r, skin_cap)` from
-    /// where it was binned before the lists must be rebuilt.
+    /// A particle of radius `r` may drift `min(skin * sqrt(r r_max),
+    /// skin_cap)` from where it was binned before the lists are rebuilt.
     skin: f64,
     /// The room the cells leave for drift (half of it per partner).
     skin_cap: f64,
     /// Smallest radius (masses are relative to it).
     r_min: f64,
+    /// Largest radius.
+    r_max: f64,
     /// Largest step of a particle in one iteration is `step * r`.
     step: f64,
 }
@@ -115,17 +117,20 @@ struct Geometry {
 const INFLATE: f64 = 1e-3;
 /// Largest step per iteration, relative to the particle's radius.
 const STEP: f64 = 0.1;
-/// Drift allowed between list rebuilds, relative to the particle's radius:
-/// larger means fewer rebuilds but longer lists. Relative to each
-/// particle's own size, so that wide size ratios keep short lists for the
-/// small spheres.
+/// Drift allowed between list rebuilds, relative to the geometric mean of
+/// the particle's radius and the largest: larger means fewer rebuilds but
+/// longer lists. Growing with the particle's own size keeps short lists for
+/// the small spheres of wide size ratios; the geometric mean keeps them
+/// from forcing a rebuild every other step (measured: radii uniform in
+/// 0.5-1.5 re-bin 35% less often than with `0.2 r`, 1:10 40% less, and run
+/// 10-30% faster).
 const SKIN: f64 = 0.2;
 
 impl Geometry {
     /// The drift allowed to a particle of radius `r`.
     #[inline]
     fn skin(&self, r: f64) -> f64 {
-        (self.skin * r).min(self.skin_cap)
+        (self.skin * (r * self.r_max).sqrt()).min(self.skin_cap)
     }
 
     fn new(plan: &Plan, r_min: f64, r_max: f64) -> Self {
@@ -147,6 +152,7 @@ impl Geometry {
             skin: SKIN,
             skin_cap: 0.5 * room,
             r_min,
+            r_max,
             step: STEP,
         }
     }
@@ -184,6 +190,9 @@ struct Work {
     anchor: Vec<[f64; 3]>,
     /// Neighbour candidates of the owned particles.
     list: forces::NeighbourList,
+    /// Owned particles binned within a cell of a periodic face: their pairs
+    /// may need the minimum image (the others' never do).
+    near_face: Vec<bool>,
 }
 
 /// Relaxes `particles` (owned particles and, on several ranks, their halo
@@ -229,6 +238,7 @@ pub fn relax(
         inv_mass: Vec::new(),
         anchor: Vec::new(),
         list: forces::NeighbourList::default(),
+        near_face: Vec::new(),
     };
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
@@ -254,7 +264,7 @@ pub fn relax(
                 max_overlap,
                 comm.sum_u64(moved),
             );
-            stalled = row_due && stall.check(iteration, max_overlap, pairs);
+            stalled = row_due && stall.check(iteration, max_overlap, pairs) && !converged;
             let done = converged || out_of_time || stalled;
             if iteration % PROGRESS_EVERY == 0 || done {
                 progress(&format!(
