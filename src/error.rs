@@ -23,6 +23,9 @@ pub enum Error {
     /// The requested packing fraction was not reached.
     #[error("target packing fraction {target} not reached: {message}")]
     TargetNotReached { target: f64, message: String },
+    /// A stage could not get the memory it needs.
+    #[error("out of memory: {what} could not get {bytes:.3e} bytes more")]
+    OutOfMemory { what: String, bytes: f64 },
     /// Writing the HDF5 or XDMF file failed.
     #[error("writing {path}: {message}")]
     Write { path: PathBuf, message: String },
@@ -42,7 +45,7 @@ impl Error {
         match self {
             Error::Invalid { .. } | Error::SceneFile { .. } | Error::Output { .. } => 2,
             Error::TargetNotReached { .. } => 3,
-            Error::Write { .. } => 1,
+            Error::Write { .. } | Error::OutOfMemory { .. } => 1,
         }
     }
 }

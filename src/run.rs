@@ -108,6 +108,26 @@ fn check_size(
     Ok(())
 }
 
+/// Refuses a relaxing scene whose `spheres` would not fit in memory at
+/// relaxation's own bytes per sphere, before anything is allocated.
+fn check_relax_size(scene: &Scene, spheres: f64, comm: &dyn Comm) -> Result<()> {
+    let per_sphere = relax::bytes_per_sphere(scene.sizes.is_mono());
+    let bytes = spheres / comm.size() as f64 * per_sphere;
+    // Every rank must take the same decision: use the least memory any rank sees.
+    let avail = comm.min_f64(available_memory().unwrap_or(f64::INFINITY));
+    if avail.is_finite() && bytes > 0.9 * avail {
+        return Err(Error::invalid(
+            "target fraction (--target-fraction)",
+            format!(
+                "relaxing about {spheres:.3e} spheres needs about {:.1} GiB per rank ({per_sphere:.0} bytes per sphere), but {:.1} GiB is available; use more ranks, a smaller box, larger spheres or a lower target",
+                bytes / 2f64.powi(30),
+                avail / 2f64.powi(30)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Runs `scene` on the ranks of `comm` and writes its output. A scene that
 /// names no algorithm and whose target deletion cannot reach is relaxed.
 pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
@@ -257,6 +277,7 @@ fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result
     // random deletion can always stop exactly at it.
     let expected = target * scene.box_len.iter().product::<f64>() / scene.sizes.mean_volume();
     let fraction = target * (1.0 + 6.0 / expected.max(1.0).sqrt()) + 1e-9;
+    check_relax_size(scene, expected * fraction / target, comm)?;
     let cell_diameter = 2.0 * scene.sizes.r_max() * (1.0 + relax::RELAX_SKIN);
     let (plan, mut particles, candidates) =
         plan_and_insert(scene, comm, progress, cell_diameter, fraction, &mut trace)?;
@@ -279,7 +300,7 @@ fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result
     };
     let outcome = relax::relax(&plan, comm, &mut particles, &params, &mut clock, |line| {
         progress.say(|| line.to_string())
-    });
+    })?;
     clock.finish(&mut trace);
     if !outcome.converged {
         let message = format!(

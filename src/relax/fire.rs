@@ -8,7 +8,7 @@
 //! integer relative to the global maximum term (an exact `max`), and the
 //! integers are summed (exactly). Every rank then sees the same bits.
 
-use super::forces::{MinImage, Overlaps};
+use super::forces::{self, Overlaps};
 use super::{Geometry, Work};
 use crate::comm::Comm;
 use crate::particles::Particles;
@@ -56,6 +56,8 @@ pub(super) struct Fire {
     steps: u64,
     /// Bits per particle term in the fixed-point sums.
     one: f64,
+    /// Smallest radius (masses are relative to it).
+    r_min: f64,
 }
 
 /// Global mass-weighted sums of one step.
@@ -71,7 +73,7 @@ struct Sums {
 
 impl Fire {
     /// A fresh integrator for `n_global` particles.
-    pub fn new(n_global: u64) -> Self {
+    pub fn new(n_global: u64, r_min: f64) -> Self {
         // Each term gets at most 2^k, so a sum of n terms stays below 2^62
         // and two sums pack into one u128 without carries.
         let bits = 64 - n_global.max(1).leading_zeros();
@@ -82,12 +84,13 @@ impl Fire {
             n_positive: 0,
             steps: 0,
             one: 2f64.powi(k),
+            r_min,
         }
     }
 
     /// Exact global sums of the owned particles' terms (`work.terms`, whose
     /// local maxima are in `local`).
-    fn sums(&self, comm: &dyn Comm, work: &Work, local: &Overlaps) -> Sums {
+    fn sums(&self, comm: &dyn Comm, particles: &Particles, work: &Work, local: &Overlaps) -> Sums {
         let fmax = comm.max_f64(local.max_force2);
         let vmax = comm.max_f64(local.max_vel2);
         let pmax = (fmax * vmax).sqrt();
@@ -99,11 +102,15 @@ impl Fire {
             let y = x * s;
             (if y >= one { one } else { y }) as u64
         };
+        let (o, r_min) = (work.owned.start, self.r_min);
         let (pos, neg, f2, v2) = work
-            .terms
+            .force
             .par_iter()
+            .zip(work.vel.par_iter())
+            .enumerate()
             .with_min_len(4096)
-            .map(|t| {
+            .map(|(k, (f, v))| {
+                let t = forces::terms(f, v, 1.0 / mass(particles.r(o + k), r_min));
                 let p = fixed(t[0].abs(), sp);
                 let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
                 (pos, neg, fixed(t[1], sf), fixed(t[2], sv))
@@ -124,8 +131,7 @@ impl Fire {
     }
 
     /// One FIRE step of the owned particles from the forces in `work.force`.
-    /// Returns how many owned particles moved, and the largest drift since
-    /// they were binned relative to the drift allowed (local figures).
+    /// Returns how many owned particles moved (local).
     pub fn step(
         &mut self,
         plan: &Plan,
@@ -134,8 +140,8 @@ impl Fire {
         work: &mut Work,
         geo: &Geometry,
         local: &Overlaps,
-    ) -> (u64, f64) {
-        let mut s = self.sums(comm, work, local);
+    ) -> u64 {
+        let mut s = self.sums(comm, particles, work, local);
         // Power not positive: half a step back, stop, and go on more slowly.
         let back = s.power <= 0.0;
         if !back {
@@ -168,25 +174,25 @@ impl Fire {
         let o = work.owned.start;
         let owned = work.owned.clone();
         let step = geo.step;
-        let inv_mass = &work.inv_mass;
-        let image = MinImage::new(grid);
+        let r_min = self.r_min;
         work.pos[owned]
             .par_iter_mut()
             .zip(work.vel.par_iter_mut())
             .zip(work.force.par_iter())
-            .zip(work.anchor.par_iter())
             .enumerate()
             .with_min_len(1024)
-            .map(|(k, (((x, v), f), anchor))| {
+            .map(|(k, ((x, v32), f))| {
                 let r = particles.r(o + k);
-                let inv_m = inv_mass[k];
+                let inv_m = 1.0 / mass(r, r_min);
+                let f = f.map(f64::from);
+                let mut v = v32.map(f64::from);
                 let start = *x;
                 let mut p = *x;
                 if back {
                     for a in 0..3 {
                         p[a] -= 0.5 * dt * v[a];
                     }
-                    *v = [0.0; 3];
+                    v = [0.0; 3];
                 }
                 // Kick, mix towards the force, damp; then the step, capped.
                 for a in 0..3 {
@@ -218,11 +224,10 @@ impl Fire {
                     }
                 }
                 *x = p;
-                let d = image.delta(anchor, &p);
-                let drift = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                ((p != start) as u64, super::drift_ratio(drift, geo.skin(r)))
+                *v32 = v.map(|x| x as f32);
+                (p != start) as u64
             })
-            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+            .sum()
     }
 }
 

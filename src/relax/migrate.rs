@@ -1,10 +1,11 @@
 //! Re-binning: every owned particle goes to the cell its centre lies in,
 //! cells sorted by id (the order neighbour sums run in); a particle whose new
 //! plane another rank owns migrates to that neighbour (steps and skin are far
-//! below a plane, so it is always the next rank), then the halos are rebuilt
-//! and the neighbour lists with them.
+//! below a plane, so it is always the next rank), then the halos are rebuilt.
+//! The new store is built one column at a time (the peak is the old store,
+//! one new column and the sort's two indices: [`super::bytes_per_sphere`]).
 
-use super::{fire, forces, Geometry, Work};
+use super::{alloc, Geometry, Work};
 use crate::comm::{Comm, NeighbourMessages};
 use crate::ghost::{self, Wire};
 use crate::particles::{Particles, Radii};
@@ -16,7 +17,7 @@ use rayon::prelude::*;
 struct Record {
     id: u64,
     pos: [f64; 3],
-    vel: [f64; 3],
+    vel: [f32; 3],
     r: f64,
 }
 
@@ -24,23 +25,26 @@ impl Record {
     fn put(&self, per_particle_radius: bool, out: &mut Vec<u8>) {
         self.id.put(out);
         self.pos.put(out);
-        self.vel.put(out);
+        for v in self.vel {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
         if per_particle_radius {
             self.r.put(out);
         }
     }
 
     fn size(per_particle_radius: bool) -> usize {
-        8 + 24 + 24 + if per_particle_radius { 8 } else { 0 }
+        8 + 24 + 12 + if per_particle_radius { 8 } else { 0 }
     }
 
     fn get(bytes: &[u8], per_particle_radius: bool, uniform: f64) -> Self {
         Record {
             id: u64::get(bytes),
             pos: <[f64; 3]>::get(&bytes[8..]),
-            vel: <[f64; 3]>::get(&bytes[32..]),
+            vel: [0, 1, 2]
+                .map(|k| f32::from_le_bytes(bytes[32 + 4 * k..36 + 4 * k].try_into().unwrap())),
             r: if per_particle_radius {
-                f64::get(&bytes[56..])
+                f64::get(&bytes[44..])
             } else {
                 uniform
             },
@@ -48,35 +52,33 @@ impl Record {
     }
 }
 
-/// Largest drift of an owned particle since it was binned, relative to
-/// its allowed drift (`> 1`: the lists may miss a pair; `0`: nothing moved).
+/// Largest distance of an owned particle outside the box of the cell it is
+/// binned in (along the axes that limit it), relative to the distance
+/// allowed (`> 1`: a pair may be missed: re-bin).
 pub(super) fn max_drift(plan: &Plan, particles: &Particles, work: &Work, geo: &Geometry) -> f64 {
-    let o = work.owned.start;
-    work.anchor
-        .par_iter()
-        .enumerate()
-        .with_min_len(4096)
-        .map(|(k, a)| {
-            let drift = plan.grid.distance2(a, &work.pos[o + k]).sqrt();
-            super::drift_ratio(drift, geo.skin(particles.r(o + k)))
-        })
-        .reduce(|| 0.0, f64::max)
-}
-
-/// For each owned particle, whether its cell is within one cell of a
-/// periodic face. A particle drifts less than a cell from its bin, so the
-/// pairs of the others lie in one image of the box: their separation needs
-/// no minimum-image correction.
-fn near_faces(plan: &Plan, particles: &Particles) -> Vec<bool> {
     let g = &plan.grid;
-    let mut out = Vec::with_capacity(particles.owned(plan).len());
-    for c in plan.owned_cells() {
-        let cc = plan.coords_of_local(c);
-        let near =
-            (0..3).any(|a| g.periodic[a] && (g.n[a] <= 4 || cc[a] <= 1 || cc[a] + 2 >= g.n[a]));
-        out.extend(std::iter::repeat_n(near, particles.cell(c).len()));
-    }
-    out
+    let image = super::forces::MinImage::new(g);
+    let half = g.h.map(|h| 0.5 * h);
+    let allowed = geo.skin_cap;
+    plan.owned_cells()
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|c| {
+            let cc = plan.coords_of_local(c);
+            let centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
+            let mut out = 0.0f64;
+            for p in &work.pos[particles.cell(c)] {
+                let d = image.delta(&centre, p);
+                for a in 0..3 {
+                    if geo.limited[a] {
+                        out = out.max(d[a].abs() - half[a]);
+                    }
+                }
+            }
+            out
+        })
+        .map(|out| super::drift_ratio(out.max(0.0), allowed))
+        .reduce(|| 0.0, f64::max)
 }
 
 /// Where an owned particle goes: a local owned cell, or a neighbour rank.
@@ -94,8 +96,7 @@ pub(super) fn rebin(
     comm: &dyn Comm,
     particles: &mut Particles,
     work: &mut Work,
-    geo: &Geometry,
-) {
+) -> crate::Result<()> {
     let grid = &plan.grid;
     let slab = grid.slab_axis();
     let planes = grid.planes();
@@ -217,42 +218,74 @@ pub(super) fn rebin(
             cell.sort_unstable_by_key(|&src| id_of(src));
         }
     }
-    let records: Vec<Record> = order
+    drop(dest);
+    // Every column of the new store, one at a time (collective: all ranks
+    // get the memory or all fail).
+    let mut new_pos = alloc::<[f64; 3]>(comm, total, "centres")?;
+    order
         .par_iter()
         .with_min_len(4096)
         .map(|&src| {
             let src = src as usize;
             if src < n {
-                record(src)
+                work.pos[o + src]
             } else {
-                arrived[src - n].1
+                arrived[src - n].1.pos
             }
         })
-        .collect();
-    drop(order);
-
-    // The owned planes, halo planes empty, then fresh halos.
+        .collect_into_vec(&mut new_pos);
     let mut store = Particles::empty(cells, uniform);
     store.cell_start = start;
-    store.position = records.par_iter().map(|e| e.pos).collect();
-    store.id = records.par_iter().map(|e| e.id).collect();
-    if let Radii::PerParticle(v) = &mut store.radius {
-        *v = records.par_iter().map(|e| e.r).collect();
+    store.position = new_pos;
+    // The old centres (and halo) are no longer needed.
+    work.pos = Vec::new();
+    let mut id = alloc::<u64>(comm, total, "ids")?;
+    order
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&src| id_of(src))
+        .collect_into_vec(&mut id);
+    if let Radii::PerParticle(v) = &particles.radius {
+        let mut r = alloc::<f64>(comm, total, "radii")?;
+        order
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&src| {
+                let src = src as usize;
+                if src < n {
+                    v[o + src]
+                } else {
+                    arrived[src - n].1.r
+                }
+            })
+            .collect_into_vec(&mut r);
+        store.radius = Radii::PerParticle(r);
     }
-    let vel: Vec<[f64; 3]> = records.par_iter().map(|e| e.vel).collect();
-    drop(records);
+    store.id = id;
+    let mut vel = alloc::<[f32; 3]>(comm, total, "velocities")?;
+    order
+        .par_iter()
+        .with_min_len(4096)
+        .map(|&src| {
+            let src = src as usize;
+            if src < n {
+                work.vel[src]
+            } else {
+                arrived[src - n].1.vel
+            }
+        })
+        .collect_into_vec(&mut vel);
+    drop(order);
+    work.vel = Vec::new();
+    work.force = Vec::new();
     ghost::rebuild_halo(plan, comm, &mut store);
     *particles = store;
     work.owned = particles.owned(plan);
     work.pos = std::mem::take(&mut particles.position);
     work.vel = vel;
-    work.anchor = work.pos[work.owned.clone()].to_vec();
-    work.force = vec![[0.0; 3]; work.vel.len()];
-    work.terms = vec![[0.0; 3]; work.vel.len()];
-    work.inv_mass = particles
-        .owned(plan)
-        .map(|i| 1.0 / fire::mass(particles.r(i), geo.r_min))
-        .collect();
-    work.near_face = near_faces(plan, particles);
-    work.list = forces::build_list(plan, particles, &work.pos, geo);
+    work.force = super::together(
+        comm,
+        super::try_filled(work.vel.len(), [0.0f32; 3], "forces"),
+    )?;
+    Ok(())
 }

@@ -99,15 +99,15 @@ pub struct RelaxOutcome {
 struct Geometry {
     /// The energy sees radii `r * inflate`.
     inflate: f64,
-    /// A particle of radius `r` may drift `min(skin * sqrt(r r_max),
-    /// skin_cap)` from where it was binned before the lists are rebuilt.
-    skin: f64,
-    /// The room the cells leave for drift (half of it per partner).
+    /// How far a particle may stray outside the box of the cell it was
+    /// binned in before it must be re-binned: half the room the cells leave
+    /// beyond the largest contact distance (half of it per partner).
     skin_cap: f64,
+    /// The axes along which a cell's neighbours are not all the cells (the
+    /// others need no drift limit).
+    limited: [bool; 3],
     /// Smallest radius (masses are relative to it).
     r_min: f64,
-    /// Largest radius.
-    r_max: f64,
     /// Largest step of a particle in one iteration is `step * r`.
     step: f64,
 }
@@ -117,28 +117,15 @@ struct Geometry {
 const INFLATE: f64 = 1e-3;
 /// Largest step per iteration, relative to the particle's radius.
 const STEP: f64 = 0.1;
-/// Drift allowed between list rebuilds, relative to the geometric mean of
-/// the particle's radius and the largest: larger means fewer rebuilds but
-/// longer lists. Growing with the particle's own size keeps short lists for
-/// the small spheres of wide size ratios; the geometric mean keeps them
-/// from forcing a rebuild every other step (measured: radii uniform in
-/// 0.5-1.5 re-bin 35% less often than with `0.2 r`, 1:10 40% less, and run
-/// 10-30% faster).
-const SKIN: f64 = 0.2;
 
 impl Geometry {
-    /// The drift allowed to a particle of radius `r`.
-    #[inline]
-    fn skin(&self, r: f64) -> f64 {
-        (self.skin * (r * self.r_max).sqrt()).min(self.skin_cap)
-    }
-
     fn new(plan: &Plan, r_min: f64, r_max: f64) -> Self {
         let g = &plan.grid;
         // Along an axis of at most two cells (three, periodic) every cell
         // neighbours every other, so no drift can hide a pair there.
+        let limited = [0, 1, 2].map(|a| g.n[a] > 3 || (g.n[a] == 3 && !g.periodic[a]));
         let h = (0..3)
-            .filter(|&a| g.n[a] > 3 || (g.n[a] == 3 && !g.periodic[a]))
+            .filter(|&a| limited[a])
             .map(|a| g.h[a])
             .fold(f64::INFINITY, f64::min);
         // Room in a cell beyond the largest (inflated) contact distance: the
@@ -149,10 +136,9 @@ impl Geometry {
         let room = (h - d_max * (1.0 + inflate)).max(0.0);
         Geometry {
             inflate: 1.0 + inflate,
-            skin: SKIN,
             skin_cap: 0.5 * room,
+            limited,
             r_min,
-            r_max,
             step: STEP,
         }
     }
@@ -172,27 +158,68 @@ fn drift_ratio(drift: f64, allowed: f64) -> f64 {
 }
 
 /// The working state: positions of every held particle (taken out of the
-/// store while relaxing), and the integrator state of the owned ones.
+/// store while relaxing), and the integrator state of the owned ones (single
+/// precision: velocities and forces steer the steps, positions stay exact).
+/// Everything else (masses, the FIRE terms, the drift) is derived.
+#[derive(Clone)]
 struct Work {
     /// Centres of every held particle (owned and ghost), in store order.
     pos: Vec<[f64; 3]>,
     /// The owned particles' range in the store.
     owned: Range<usize>,
     /// Velocities of the owned particles.
-    vel: Vec<[f64; 3]>,
+    vel: Vec<[f32; 3]>,
     /// Forces on the owned particles.
-    force: Vec<[f64; 3]>,
-    /// FIRE terms of the owned particles: `F . v`, `|F|^2 / m`, `m |v|^2`.
-    terms: Vec<[f64; 3]>,
-    /// Inverse masses of the owned particles.
-    inv_mass: Vec<f64>,
-    /// Positions of the owned particles when last binned.
-    anchor: Vec<[f64; 3]>,
-    /// Neighbour candidates of the owned particles.
-    list: forces::NeighbourList,
-    /// Owned particles binned within a cell of a periodic face: their pairs
-    /// may need the minimum image (the others' never do).
-    near_face: Vec<bool>,
+    force: Vec<[f32; 3]>,
+}
+
+/// Bytes relaxation holds per owned sphere at its peak (a re-binning: the
+/// store's centres, ids and radii, velocities and forces, and the new copy
+/// of the centres with the sort's index and destination), without the
+/// halos. `mono`: one radius for all (no radius column).
+pub fn bytes_per_sphere(mono: bool) -> f64 {
+    let radius = if mono { 0.0 } else { 8.0 };
+    // store: centre, id, radius; work: velocity, force; re-bin: the new
+    // centres (or ids, radii, velocities), the order, the destinations.
+    (24.0 + 8.0 + radius) + (12.0 + 12.0) + 24.0 + 4.0 + 4.0
+}
+
+/// A vector of `n` copies of `value`, or an error naming `what` when the
+/// memory cannot be had.
+fn try_filled<T: Clone>(n: usize, value: T, what: &str) -> crate::Result<Vec<T>> {
+    let mut v = try_with_capacity(n, what)?;
+    v.resize(n, value);
+    Ok(v)
+}
+
+/// `r` on every rank, or an error on all when one rank fails (the others
+/// would wait for it in a collective). Collective.
+fn together<T>(comm: &dyn Comm, r: crate::Result<T>) -> crate::Result<T> {
+    let failed = comm.max_f64(if r.is_err() { 1.0 } else { 0.0 }) > 0.0;
+    match r {
+        Ok(_) if failed => Err(crate::Error::OutOfMemory {
+            what: "relaxation (on another rank)".into(),
+            bytes: 0.0,
+        }),
+        r => r,
+    }
+}
+
+/// [`try_with_capacity`] on every rank, failing on all if on one.
+/// Collective.
+fn alloc<T>(comm: &dyn Comm, n: usize, what: &str) -> crate::Result<Vec<T>> {
+    together(comm, try_with_capacity(n, what))
+}
+
+/// An empty vector with room for `n`, or an error naming `what`.
+fn try_with_capacity<T>(n: usize, what: &str) -> crate::Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n)
+        .map_err(|_| crate::Error::OutOfMemory {
+            what: format!("relaxation ({what})"),
+            bytes: n as f64 * std::mem::size_of::<T>() as f64,
+        })?;
+    Ok(v)
 }
 
 /// Relaxes `particles` (owned particles and, on several ranks, their halo
@@ -208,7 +235,7 @@ pub fn relax(
     params: &RelaxParams,
     clock: &mut StageClock,
     mut progress: impl FnMut(&str),
-) -> RelaxOutcome {
+) -> crate::Result<RelaxOutcome> {
     let owned = particles.owned(plan);
     let n_global = comm.sum_u64(owned.len() as u64);
     let (packing_fraction, r_min, r_max) = {
@@ -221,29 +248,25 @@ pub fn relax(
     };
     if n_global == 0 {
         clock.row(0, packing_fraction, 0, 0.0, 0);
-        return RelaxOutcome {
+        return Ok(RelaxOutcome {
             iterations: 0,
             max_overlap: 0.0,
             converged: true,
             stalled: false,
-        };
+        });
     }
     let geo = Geometry::new(plan, r_min, r_max);
     let mut work = Work {
         pos: Vec::new(),
         owned: owned.clone(),
-        vel: vec![[0.0; 3]; owned.len()],
+        vel: Vec::new(),
         force: Vec::new(),
-        terms: Vec::new(),
-        inv_mass: Vec::new(),
-        anchor: Vec::new(),
-        list: forces::NeighbourList::default(),
-        near_face: Vec::new(),
     };
+    work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
-    migrate::rebin(plan, comm, particles, &mut work, &geo);
-    let mut fire = fire::Fire::new(n_global);
+    migrate::rebin(plan, comm, particles, &mut work)?;
+    let mut fire = fire::Fire::new(n_global, r_min);
     let mut rebins = 1u64;
     let mut iteration = 0u64;
     let mut moved = 0u64;
@@ -256,7 +279,7 @@ pub fn relax(
         let row_due = iteration % ROW_EVERY == 0;
         let mut stalled = false;
         if row_due || converged || out_of_time {
-            let pairs = comm.sum_u64(stats.pairs);
+            let pairs = comm.sum_u64(stats.pair_ends) / 2;
             clock.row(
                 n_global,
                 packing_fraction,
@@ -278,11 +301,10 @@ pub fn relax(
         if converged || out_of_time || stalled {
             break stalled;
         }
-        let (changed, drift) = fire.step(plan, comm, particles, &mut work, &geo, &stats);
-        moved = changed;
+        moved = fire.step(plan, comm, particles, &mut work, &geo, &stats);
         iteration += 1;
-        if comm.max_f64(drift) > 1.0 {
-            migrate::rebin(plan, comm, particles, &mut work, &geo);
+        if comm.max_f64(migrate::max_drift(plan, particles, &work, &geo)) > 1.0 {
+            migrate::rebin(plan, comm, particles, &mut work)?;
             rebins += 1;
         } else {
             ghost::refresh_halo(plan, comm, particles, &mut work.pos);
@@ -291,16 +313,14 @@ pub fn relax(
         max_overlap = comm.max_f64(stats.max_overlap);
     };
     // Leave every particle in the cell its centre lies in.
-    if comm.max_f64(migrate::max_drift(plan, particles, &work, &geo)) > 0.0 {
-        migrate::rebin(plan, comm, particles, &mut work, &geo);
-    }
+    migrate::rebin(plan, comm, particles, &mut work)?;
     particles.position = std::mem::take(&mut work.pos);
-    RelaxOutcome {
+    Ok(RelaxOutcome {
         iterations: iteration,
         max_overlap,
         converged: max_overlap < params.tolerance,
         stalled,
-    }
+    })
 }
 
 /// Iterations without progress after which relaxation stops: at least this,
@@ -343,5 +363,63 @@ impl Stall {
             self.since = iteration;
         }
         iteration - self.since >= STALL_WINDOW.max(iteration / 4)
+    }
+}
+
+/// One relaxation iteration at a time, for the benches: not part of the API.
+#[doc(hidden)]
+pub mod bench {
+    use super::*;
+
+    /// A relaxation in progress on one process (owned particles only).
+    #[derive(Clone)]
+    pub struct Relaxing {
+        particles: Particles,
+        work: Work,
+        fire: fire::Fire,
+        geo: Geometry,
+        stats: forces::Overlaps,
+        seed: u64,
+    }
+
+    impl Relaxing {
+        /// Bins `particles` (placed in `plan`'s cells) and computes the first
+        /// forces.
+        pub fn new(plan: &Plan, comm: &dyn Comm, mut particles: Particles, seed: u64) -> Self {
+            let owned = particles.owned(plan);
+            let (lo, hi) = owned.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), i| {
+                let r = particles.r(i);
+                (lo.min(r), hi.max(r))
+            });
+            let geo = Geometry::new(plan, lo, hi);
+            let mut work = Work {
+                pos: Vec::new(),
+                owned: owned.clone(),
+                vel: vec![[0.0; 3]; owned.len()],
+                force: Vec::new(),
+            };
+            migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
+            let stats = forces::forces(plan, &particles, &mut work, &geo, seed);
+            Relaxing {
+                fire: fire::Fire::new(owned.len() as u64, lo),
+                particles,
+                work,
+                geo,
+                stats,
+                seed,
+            }
+        }
+
+        /// One iteration: a FIRE step, a re-bin if some particle strayed
+        /// too far, the forces. Returns the largest overlap.
+        pub fn iteration(&mut self, plan: &Plan, comm: &dyn Comm) -> f64 {
+            let (p, w, g) = (&mut self.particles, &mut self.work, &self.geo);
+            self.fire.step(plan, comm, p, w, g, &self.stats);
+            if migrate::max_drift(plan, p, w, g) > 1.0 {
+                migrate::rebin(plan, comm, p, w).unwrap();
+            }
+            self.stats = forces::forces(plan, p, w, g, self.seed);
+            self.stats.max_overlap
+        }
     }
 }

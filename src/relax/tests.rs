@@ -72,7 +72,8 @@ fn run(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
         &params,
         &mut clock,
         |_| {},
-    );
+    )
+    .unwrap();
     eprintln!(
         "{} particles: {out:?}, {:.2} s",
         s.particles.len(),
@@ -309,4 +310,29 @@ fn wrap_lands_in_the_half_open_box() {
         let y = fire::wrap(x, lo, len, hi);
         assert!((lo..hi).contains(&y), "{x} -> {y}");
     }
+}
+
+#[test]
+fn an_allocation_that_fails_is_a_typed_one_line_error() {
+    // More than any address space: `try_reserve` fails, nothing aborts.
+    let err = try_with_capacity::<[f64; 3]>(usize::MAX / 64, "centres").unwrap_err();
+    assert!(matches!(err, crate::Error::OutOfMemory { .. }), "{err}");
+    assert_eq!(err.exit_code(), 1);
+    let text = err.to_string();
+    assert_eq!(text.lines().count(), 1, "{text}");
+    assert!(text.contains("relaxation (centres)"), "{text}");
+    let err = try_filled(usize::MAX / 16, [0.0f32; 3], "forces").unwrap_err();
+    assert!(err.to_string().contains("forces"), "{err}");
+    // On one process `together` passes results through.
+    assert!(together(&Local, try_with_capacity::<u64>(4, "ids")).is_ok());
+    assert!(together(&Local, try_with_capacity::<u64>(usize::MAX / 8, "ids")).is_err());
+}
+
+#[test]
+fn bytes_per_sphere_covers_the_peak_columns() {
+    // Store (centre, id), velocity and force (f32), the new column of a
+    // re-binning and its two u32 indices; a radius column each when they vary.
+    assert_eq!(bytes_per_sphere(true), 88.0);
+    assert_eq!(bytes_per_sphere(false), 96.0);
+    assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }

@@ -160,3 +160,40 @@ fn unreachable_target_fails_without_a_file_unless_best_effort() {
     assert!(file.packing_fraction < 0.5);
     assert_eq!(file.target_fraction, Some(0.5));
 }
+
+#[test]
+fn a_relaxation_too_big_for_memory_is_refused_with_its_figure() {
+    // About 1.8e10 spheres: terabytes at relaxation's bytes per sphere.
+    refused(
+        &[
+            "--box",
+            "1,1,1",
+            "--radius",
+            "0.0002",
+            "--periodic",
+            "xyz",
+            "--target-fraction",
+            "0.6",
+        ],
+        "--target-fraction",
+    );
+    let dir = tempdir();
+    let mut cmd = packgen();
+    cmd.args([
+        "--box",
+        "1,1,1",
+        "--radius",
+        "0.0002",
+        "--periodic",
+        "xyz",
+        "--target-fraction",
+        "0.6",
+        "-o",
+        "out.h5",
+    ]);
+    let stderr = String::from_utf8_lossy(&run_in(dir.path(), cmd).stderr).to_string();
+    assert!(
+        stderr.contains("bytes per sphere") && stderr.contains("relaxing about 1.79"),
+        "{stderr}"
+    );
+}

@@ -44,6 +44,30 @@ fn scenes() -> Vec<(&'static str, Vec<&'static str>)> {
             ],
         ),
         (
+            "periodic, mono, relaxation to 0.60",
+            vec![
+                "--box",
+                "18,12,12",
+                "--periodic",
+                "xyz",
+                "--target-fraction",
+                "0.60",
+            ],
+        ),
+        (
+            "walls and periodic y, poly, relaxation to 0.55",
+            vec![
+                "--box",
+                "20,12,12",
+                "--periodic",
+                "y",
+                "--psd",
+                "uniform:0.5,1.0",
+                "--target-fraction",
+                "0.55",
+            ],
+        ),
+        (
             "walls, lognormal, algorithm 1",
             vec![
                 "--box",
