@@ -258,7 +258,7 @@ impl Gathered {
             }
         }
         let n = self.x.len();
-        for _ in 0..8 {
+        for _ in 0..4 {
             self.x.push(FAR);
             self.y.push(FAR);
             self.z.push(FAR);
@@ -266,8 +266,8 @@ impl Gathered {
                 self.r.push(0.0);
             }
         }
-        // Eight spare entries: the vector compaction writes whole groups.
-        self.hits.resize(n + 8, 0);
+        // Four spare entries: the vector compaction writes four at a time.
+        self.hits.resize(n + 4, 0);
     }
 
     /// The candidate runs of cell `k` of the row, and where that cell's own
@@ -354,11 +354,6 @@ fn forces_with<const MONO: bool>(
         avx2: std::is_x86_feature_detected!("avx2"),
         #[cfg(not(target_arch = "x86_64"))]
         avx2: false,
-        #[cfg(target_arch = "x86_64")]
-        avx512: std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx512vl"),
-        #[cfg(not(target_arch = "x86_64"))]
-        avx512: false,
     };
     items
         .into_par_iter()
@@ -485,8 +480,6 @@ struct PairLaw {
     image: MinImage,
     /// The CPU has AVX2 (the distance test runs four candidates at a time).
     avx2: bool,
-    /// The CPU has AVX-512F and VL (eight at a time).
-    avx512: bool,
 }
 
 /// The gathered columns a distance test reads.
@@ -536,13 +529,9 @@ impl PairLaw {
             };
             let out = &mut near.hits[..];
             #[cfg(target_arch = "x86_64")]
-            if self.avx512 {
-                // SAFETY: `avx512` is set only when the CPU has AVX-512F/VL;
-                // the columns have eight spare entries.
-                unsafe { self.hits_avx512::<MONO, FOLD>(&cols, runs, me, pi, ri, out) }
-            } else if self.avx2 {
+            if self.avx2 {
                 // SAFETY: `avx2` is set only when the CPU has AVX2; the
-                // columns have eight spare entries.
+                // columns have four spare entries.
                 unsafe { self.hits_avx2::<MONO, FOLD>(&cols, runs, me, pi, ri, out) }
             } else {
                 self.hits_scalar::<MONO, FOLD>(&cols, runs, me, pi, ri, out)
@@ -709,93 +698,6 @@ impl PairLaw {
         n
     }
 
-    /// [`PairLaw::hits_scalar`] eight candidates at a time with AVX-512 (the
-    /// same operations in the same order, so the same decisions). The
-    /// columns must hold eight entries past the runs.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512vl")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn hits_avx512<const MONO: bool, const FOLD: bool>(
-        &self,
-        cols: &Columns,
-        runs: &[(usize, usize)],
-        me: usize,
-        pi: [f64; 3],
-        ri: f64,
-        hits: &mut [u32],
-    ) -> usize {
-        use std::arch::x86_64::*;
-        let contact_mono = 2.0 * ri * self.inflate;
-        let c2_mono = contact_mono * contact_mono;
-        let mut n = 0;
-        let p = [0, 1, 2].map(|k| _mm512_set1_pd(pi[k]));
-        let len = [0, 1, 2].map(|k| {
-            _mm512_set1_pd(if self.image.periodic[k] {
-                self.image.len[k]
-            } else {
-                0.0
-            })
-        });
-        let half = [0, 1, 2].map(|k| _mm512_set1_pd(self.image.half[k]));
-        let neg_half = [0, 1, 2].map(|k| _mm512_set1_pd(-self.image.half[k]));
-        let (c2m, rif, inf) = (
-            _mm512_set1_pd(c2_mono),
-            _mm512_set1_pd(ri),
-            _mm512_set1_pd(self.inflate),
-        );
-        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-        let zero = _mm512_setzero_pd();
-        let columns = [cols.x, cols.y, cols.z];
-        for &(lo, hi) in runs {
-            let mut q = lo;
-            while q < hi {
-                let mut d = [zero; 3];
-                for k in 0..3 {
-                    // SAFETY: q < hi, and the columns have eight spare entries.
-                    let x = _mm512_loadu_pd(columns[k].as_ptr().add(q));
-                    let mut dk = _mm512_sub_pd(p[k], x);
-                    if FOLD {
-                        let down = _mm512_mask_mov_pd(
-                            zero,
-                            _mm512_cmp_pd_mask::<_CMP_GT_OQ>(dk, half[k]),
-                            len[k],
-                        );
-                        let up = _mm512_mask_mov_pd(
-                            zero,
-                            _mm512_cmp_pd_mask::<_CMP_LT_OQ>(dk, neg_half[k]),
-                            len[k],
-                        );
-                        dk = _mm512_add_pd(_mm512_sub_pd(dk, down), up);
-                    }
-                    d[k] = dk;
-                }
-                let d2 = _mm512_add_pd(
-                    _mm512_add_pd(_mm512_mul_pd(d[0], d[0]), _mm512_mul_pd(d[1], d[1])),
-                    _mm512_mul_pd(d[2], d[2]),
-                );
-                let c2 = if MONO {
-                    c2m
-                } else {
-                    let c = _mm512_mul_pd(
-                        _mm512_add_pd(rif, _mm512_loadu_pd(cols.r.as_ptr().add(q))),
-                        inf,
-                    );
-                    _mm512_mul_pd(c, c)
-                };
-                let m = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d2, c2) as u32;
-                let off = me.wrapping_sub(q);
-                let m = m & !(((off < 8) as u32) << (off & 7));
-                let m = m & (0xff >> (8 - (hi - q).min(8)));
-                let idx = _mm256_add_epi32(_mm256_set1_epi32(q as i32), lanes);
-                // SAFETY: `hits` has room for eight past any count.
-                _mm256_mask_compressstoreu_epi32(hits.as_mut_ptr().add(n) as *mut _, m as u8, idx);
-                n += m.count_ones() as usize;
-                q += 8;
-            }
-        }
-        n
-    }
-
     /// The force on held particle `i` of cell `c` when some neighbour sits
     /// exactly on its centre: such a pair pushes along a direction drawn
     /// from the two ids. Sums in (cell, id) order.
@@ -842,12 +744,12 @@ impl PairLaw {
 mod tests {
     use super::*;
 
-    /// The AVX2 and AVX-512 distance tests keep exactly the candidates the portable one
+    /// The AVX2 distance test keeps exactly the candidates the portable one
     /// keeps, in the same order (so the forces are the same bits on any
     /// CPU), for folded and plain separations, one and many radii, and
     /// candidates right at the contact distance.
     #[test]
-    fn vector_and_portable_distance_tests_agree() {
+    fn avx2_and_portable_distance_tests_agree() {
         #[cfg(target_arch = "x86_64")]
         {
             if !std::is_x86_feature_detected!("avx2") {
@@ -860,15 +762,13 @@ mod tests {
                 r_min: 0.5,
                 image: MinImage::new(&grid),
                 avx2: true,
-                avx512: std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512vl"),
             };
             let mut st = crate::rng::CellStream::new(3, 4, 5);
             let n = 203;
-            let mut x: Vec<f64> = (0..n + 8).map(|_| 10.0 * st.uniform()).collect();
-            let mut y: Vec<f64> = (0..n + 8).map(|_| 8.0 * st.uniform()).collect();
-            let mut z: Vec<f64> = (0..n + 8).map(|_| 6.0 * st.uniform()).collect();
-            let r: Vec<f64> = (0..n + 8).map(|_| 0.5 + st.uniform()).collect();
+            let mut x: Vec<f64> = (0..n + 4).map(|_| 10.0 * st.uniform()).collect();
+            let mut y: Vec<f64> = (0..n + 4).map(|_| 8.0 * st.uniform()).collect();
+            let mut z: Vec<f64> = (0..n + 4).map(|_| 6.0 * st.uniform()).collect();
+            let r: Vec<f64> = (0..n + 4).map(|_| 0.5 + st.uniform()).collect();
             let pi = [x[7], y[7], z[7]];
             // Exactly at the contact distance (mono), and just inside.
             x[11] = pi[0] + 2.0 * 1.001;
@@ -884,8 +784,7 @@ mod tests {
                 r: &r,
             };
             let mut a = vec![0u32; n];
-            let mut b = vec![0u32; n + 8];
-            let mut c = vec![0u32; n + 8];
+            let mut b = vec![0u32; n + 4];
             for runs in [
                 vec![(0, n)],
                 vec![(3, n - 2)],
@@ -902,13 +801,6 @@ mod tests {
                                 law.hits_avx2::<$mono, $fold>(&cols, &runs, 7, pi, ri, &mut b)
                             };
                             assert_eq!(&a[..ka], &b[..kb], "{runs:?} {ri} {} {}", $mono, $fold);
-                            if law.avx512 {
-                                // SAFETY: AVX-512 checked.
-                                let kc = unsafe {
-                                    law.hits_avx512::<$mono, $fold>(&cols, &runs, 7, pi, ri, &mut c)
-                                };
-                                assert_eq!(&a[..ka], &c[..kc], "avx512 {runs:?} {ri}");
-                            }
                             ka
                         }};
                     }
