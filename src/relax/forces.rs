@@ -118,12 +118,11 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
     [1.0, 0.0, 0.0]
 }
 
-/// Whether local cell `c` lies within one cell of a periodic face (or on a
+/// Whether the cell of global coordinates `cc` lies within one cell of a periodic face (or on a
 /// short periodic axis): only its pairs may need the minimum image, as a
 /// particle stays within a cell of its bin.
-fn near_face(plan: &Plan, c: usize) -> bool {
-    let g = &plan.grid;
-    let cc = plan.coords_of_local(c);
+#[inline(always)]
+fn near_face(g: &crate::grid::CellGrid, cc: [usize; 3]) -> bool {
     (0..3).any(|a| g.periodic[a] && (g.n[a] <= 4 || cc[a] <= 1 || cc[a] + 2 >= g.n[a]))
 }
 
@@ -419,13 +418,22 @@ impl Row<'_> {
         let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.pos);
         let mut stats = Overlaps::default();
         near.fill(plan, particles, pos, cells.start);
+        let mut cc = plan.coords_of_local(cells.start);
+        let d = plan.grid.order[2];
+        let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
         for (k, c) in cells.enumerate() {
             let (runs, own) = near.runs(plan, k);
             let cell = particles.cell(c);
-            let folded = near_face(plan, c);
+            cc[d] = k;
+            let folded = near_face(&plan.grid, cc);
             for i in cell.clone() {
                 let me = own + (i - cell.start);
                 let ri = if MONO { self.r_mono } else { particles.r(i) };
+                let inv_m = if MONO {
+                    inv_m_mono
+                } else {
+                    1.0 / super::fire::mass(ri, law.r_min)
+                };
                 let (mut acc, worst, ends, coincident) = if folded {
                     law.particle::<MONO, true>(near, runs.as_slice(), me, pos[i], ri)
                 } else {
@@ -435,11 +443,7 @@ impl Row<'_> {
                     acc = law.slow(plan, particles, pos, c, i, self.seed);
                 }
                 let f = acc.map(|x| x as f32);
-                let t = terms(
-                    &f,
-                    &self.vel[i - self.o],
-                    1.0 / super::fire::mass(ri, law.r_min),
-                );
+                let t = terms(&f, &self.vel[i - self.o], inv_m);
                 out[i - members.start] = f;
                 stats.max_overlap = stats.max_overlap.max(worst);
                 stats.pair_ends += ends;
