@@ -10,11 +10,14 @@
 //! turned into a full [`Particles`] store (f64 centres, ids) for the later
 //! stages and the output.
 
-use crate::error::{Error, Result};
+use crate::error::{try_filled, Error, Result};
 use crate::insert::{self, particle_id, InsertParams};
 use crate::particles::{CellBatch, CellRows, Particles, Radii};
 use crate::plan::Plan;
 use rayon::prelude::*;
+
+/// What a failed allocation of the store names.
+const WHAT: &str = "the candidate store";
 
 /// The candidates a rank holds (owned and halo cells), sorted by local cell.
 #[derive(Debug, Clone, PartialEq)]
@@ -185,14 +188,14 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
     cell_start.push(total as u32);
     let n = total as usize;
     let mut offset = [
-        try_filled(n, 0u16)?,
-        try_filled(n, 0u16)?,
-        try_filled(n, 0u16)?,
+        try_filled(n, 0u16, WHAT)?,
+        try_filled(n, 0u16, WHAT)?,
+        try_filled(n, 0u16, WHAT)?,
     ];
     let mut radii = if mono {
         Vec::new()
     } else {
-        try_filled(n, 0.0)?
+        try_filled(n, 0.0, WHAT)?
     };
     // Fill plane by plane, each plane's rows a disjoint slice of each array.
     let lens: Vec<usize> = (0..slots)
@@ -246,20 +249,6 @@ fn split_rows<'a, T>(mut v: &'a mut [T], lens: &[usize]) -> Vec<&'a mut [T]> {
         v = tail;
     }
     out
-}
-
-/// A vector of `n` copies of `value`, or an error (not an abort) when the
-/// memory cannot be had.
-pub fn try_filled<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| {
-        Error::OutOfMemory(format!(
-            "cannot allocate {:.2} GiB for {n} candidates; use more ranks or a smaller scene",
-            (n * std::mem::size_of::<T>()) as f64 / 2f64.powi(30)
-        ))
-    })?;
-    v.resize(n, value);
-    Ok(v)
 }
 
 #[cfg(test)]

@@ -23,10 +23,9 @@ pub enum Error {
     /// The requested packing fraction was not reached.
     #[error("target packing fraction {target} not reached: {message}")]
     TargetNotReached { target: f64, message: String },
-    /// A large array could not be allocated (the scene passed the size
-    /// check, but the memory was not there).
-    #[error("out of memory: {0}")]
-    OutOfMemory(String),
+    /// A stage could not get the memory it needs.
+    #[error("out of memory: {what} could not get {bytes:.3e} bytes more")]
+    OutOfMemory { what: String, bytes: f64 },
     /// Writing the HDF5 or XDMF file failed.
     #[error("writing {path}: {message}")]
     Write { path: PathBuf, message: String },
@@ -46,10 +45,28 @@ impl Error {
         match self {
             Error::Invalid { .. } | Error::SceneFile { .. } | Error::Output { .. } => 2,
             Error::TargetNotReached { .. } => 3,
-            Error::Write { .. } | Error::OutOfMemory(_) => 1,
+            Error::Write { .. } | Error::OutOfMemory { .. } => 1,
         }
     }
 }
 
 /// packgen's result type.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// An empty vector with room for `n`, or [`Error::OutOfMemory`] naming
+/// `what` (not an abort) when the memory cannot be had.
+pub fn try_with_capacity<T>(n: usize, what: &str) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| Error::OutOfMemory {
+        what: what.to_string(),
+        bytes: n as f64 * std::mem::size_of::<T>() as f64,
+    })?;
+    Ok(v)
+}
+
+/// A vector of `n` copies of `value`, or [`Error::OutOfMemory`] naming `what`.
+pub fn try_filled<T: Clone>(n: usize, value: T, what: &str) -> Result<Vec<T>> {
+    let mut v = try_with_capacity(n, what)?;
+    v.resize(n, value);
+    Ok(v)
+}
