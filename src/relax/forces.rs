@@ -118,6 +118,18 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
     [1.0, 0.0, 0.0]
 }
 
+/// Whether single precision is accurate enough for the prefilter: its
+/// error on a separation (centres relative to a row's corner, at most a box
+/// length plus two cells away, with a few roundings) stays far below the
+/// slack on the smallest contact distance.
+fn f32_accurate_enough(g: &crate::grid::CellGrid, geo: &Geometry) -> bool {
+    let reach = (0..3)
+        .map(|a| g.len[a] + 2.0 * g.h[a])
+        .fold(0.0f64, f64::max);
+    let contact = 2.0 * geo.r_min * geo.inflate;
+    reach * 1e-6 < SLACK * contact
+}
+
 /// Whether the cell of global coordinates `cc` lies within one cell of a periodic face (or on a
 /// short periodic axis): only its pairs may need the minimum image, as a
 /// particle stays within a cell of its bin.
@@ -141,6 +153,13 @@ struct Gathered {
     y: Vec<f64>,
     z: Vec<f64>,
     r: Vec<f64>,
+    /// The centres relative to `origin` in single precision, and the radii
+    /// (for the conservative prefilter of [`PairLaw::hits_f32`]).
+    x32: Vec<f32>,
+    y32: Vec<f32>,
+    z32: Vec<f32>,
+    r32: Vec<f32>,
+    origin: [f64; 3],
     /// Start of padded cell `p` of row `q` at `bounds[q * (pad + 1) + p]`.
     bounds: Vec<usize>,
     /// Local index of cell 0 of every gathered row.
@@ -175,8 +194,16 @@ fn padding(plan: &Plan) -> (bool, usize) {
 
 impl Gathered {
     /// Gathers the rows around the row of owned local cell `c0` (its first).
+    /// `single`: also the single-precision columns.
     #[inline(always)]
-    fn fill(&mut self, plan: &Plan, particles: &Particles, pos: &[[f64; 3]], c0: usize) {
+    fn fill(
+        &mut self,
+        plan: &Plan,
+        particles: &Particles,
+        pos: &[[f64; 3]],
+        c0: usize,
+        single: bool,
+    ) {
         let g = &plan.grid;
         let [a, b, d] = g.order;
         let nd = g.n[d];
@@ -257,7 +284,7 @@ impl Gathered {
             }
         }
         let n = self.x.len();
-        for _ in 0..4 {
+        for _ in 0..8 {
             self.x.push(FAR);
             self.y.push(FAR);
             self.z.push(FAR);
@@ -265,8 +292,25 @@ impl Gathered {
                 self.r.push(0.0);
             }
         }
-        // Four spare entries: the vector compaction writes four at a time.
-        self.hits.resize(n + 4, 0);
+        // Eight spare entries: the vector compaction writes whole groups.
+        self.hits.resize(n + 8, 0);
+        if single {
+            self.origin = [0, 1, 2].map(|k| g.lo[k] + cc[k] as f64 * g.h[k]);
+            let o = self.origin;
+            let far = f32::MAX / 4.0;
+            let to32 = |v: &[f64], o: f64, out: &mut Vec<f32>| {
+                out.clear();
+                out.extend(v[..n].iter().map(|&x| (x - o) as f32));
+                out.extend([far; 8]);
+            };
+            to32(&self.x, o[0], &mut self.x32);
+            to32(&self.y, o[1], &mut self.y32);
+            to32(&self.z, o[2], &mut self.z32);
+            if radii.is_some() {
+                self.r32.clear();
+                self.r32.extend(self.r.iter().map(|&r| r as f32));
+            }
+        }
     }
 
     /// The candidate runs of cell `k` of the row, and where that cell's own
@@ -353,6 +397,7 @@ fn forces_with<const MONO: bool>(
         avx2: std::is_x86_feature_detected!("avx2"),
         #[cfg(not(target_arch = "x86_64"))]
         avx2: false,
+        f32_ok: f32_accurate_enough(&plan.grid, geo),
     };
     items
         .into_par_iter()
@@ -417,7 +462,7 @@ impl Row<'_> {
     ) -> Overlaps {
         let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.pos);
         let mut stats = Overlaps::default();
-        near.fill(plan, particles, pos, cells.start);
+        near.fill(plan, particles, pos, cells.start, law.f32_ok);
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
         let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
@@ -484,7 +529,24 @@ struct PairLaw {
     image: MinImage,
     /// The CPU has AVX2 (the distance test runs four candidates at a time).
     avx2: bool,
+    /// Single precision is accurate enough for a conservative prefilter
+    /// (eight candidates at a time): the box is not too many contact
+    /// distances long.
+    f32_ok: bool,
 }
+
+/// The single-precision columns of the prefilter (centres relative to
+/// `origin`).
+struct Columns32<'a> {
+    x: &'a [f32],
+    y: &'a [f32],
+    z: &'a [f32],
+    r: &'a [f32],
+    origin: [f64; 3],
+}
+
+/// Relative slack of the single-precision prefilter's contact distance.
+const SLACK: f64 = 1e-3;
 
 /// The gathered columns a distance test reads.
 struct Columns<'a> {
@@ -531,11 +593,21 @@ impl PairLaw {
                 z: &near.z,
                 r: &near.r,
             };
+            let c32 = Columns32 {
+                x: &near.x32,
+                y: &near.y32,
+                z: &near.z32,
+                r: &near.r32,
+                origin: near.origin,
+            };
             let out = &mut near.hits[..];
             #[cfg(target_arch = "x86_64")]
-            if self.avx2 {
+            if self.avx2 && self.f32_ok {
                 // SAFETY: `avx2` is set only when the CPU has AVX2; the
-                // columns have four spare entries.
+                // columns have eight spare entries.
+                unsafe { self.hits_f32::<MONO, FOLD>(&c32, runs, me, pi, ri, out) }
+            } else if self.avx2 {
+                // SAFETY: as above.
                 unsafe { self.hits_avx2::<MONO, FOLD>(&cols, runs, me, pi, ri, out) }
             } else {
                 self.hits_scalar::<MONO, FOLD>(&cols, runs, me, pi, ri, out)
@@ -559,7 +631,12 @@ impl PairLaw {
                 (ri + rj, (ri + rj) * inflate, rj)
             };
             let dist = d2.sqrt();
-            let s = contact / dist - 1.0;
+            // (The prefilter may pass a few candidates just beyond contact.)
+            let s = if d2 < contact * contact {
+                contact / dist - 1.0
+            } else {
+                0.0
+            };
             acc[0] += s * d[0];
             acc[1] += s * d[1];
             acc[2] += s * d[2];
@@ -702,6 +779,91 @@ impl PairLaw {
         n
     }
 
+    /// The candidates of `runs` (but `me`) that may lie within the inflated
+    /// contact of the particle at `pi` (radius `ri`), eight at a time in
+    /// single precision with a slack: every candidate the exact test keeps,
+    /// in order, and perhaps a few just beyond (their force is zero). Same
+    /// result on every rank and thread count (it depends on the data only).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn hits_f32<const MONO: bool, const FOLD: bool>(
+        &self,
+        cols: &Columns32,
+        runs: &[(usize, usize)],
+        me: usize,
+        pi: [f64; 3],
+        ri: f64,
+        hits: &mut [u32],
+    ) -> usize {
+        use std::arch::x86_64::*;
+        let widen = self.inflate * (1.0 + SLACK);
+        let contact_mono = 2.0 * ri * widen;
+        let c2m = _mm256_set1_ps((contact_mono * contact_mono) as f32);
+        let p = [0, 1, 2].map(|k| _mm256_set1_ps((pi[k] - cols.origin[k]) as f32));
+        let len = [0, 1, 2].map(|k| {
+            _mm256_set1_ps(if self.image.periodic[k] {
+                self.image.len[k] as f32
+            } else {
+                0.0
+            })
+        });
+        let half = [0, 1, 2].map(|k| _mm256_set1_ps(self.image.half[k] as f32));
+        let neg_half = [0, 1, 2].map(|k| _mm256_set1_ps(-self.image.half[k] as f32));
+        let (rif, wid) = (_mm256_set1_ps(ri as f32), _mm256_set1_ps(widen as f32));
+        let columns = [cols.x, cols.y, cols.z];
+        let mut n = 0;
+        for &(lo, hi) in runs {
+            let mut q = lo;
+            while q < hi {
+                let mut d = [_mm256_setzero_ps(); 3];
+                for k in 0..3 {
+                    // SAFETY: q < hi, and the columns have eight spare entries.
+                    let x = _mm256_loadu_ps(columns[k].as_ptr().add(q));
+                    let mut dk = _mm256_sub_ps(p[k], x);
+                    if FOLD {
+                        let down = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(dk, half[k]), len[k]);
+                        let up =
+                            _mm256_and_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(dk, neg_half[k]), len[k]);
+                        dk = _mm256_add_ps(_mm256_sub_ps(dk, down), up);
+                    }
+                    d[k] = dk;
+                }
+                let d2 = _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])),
+                    _mm256_mul_ps(d[2], d[2]),
+                );
+                let c2 = if MONO {
+                    c2m
+                } else {
+                    let c = _mm256_mul_ps(
+                        _mm256_add_ps(rif, _mm256_loadu_ps(cols.r.as_ptr().add(q))),
+                        wid,
+                    );
+                    _mm256_mul_ps(c, c)
+                };
+                let m = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, c2)) as usize;
+                let off = me.wrapping_sub(q);
+                let m = m & !(((off < 8) as usize) << (off & 7));
+                let m = m & (0xff >> (8 - (hi - q).min(8)));
+                let (low, high) = (m & 0xf, m >> 4);
+                let at = hits.as_mut_ptr();
+                // SAFETY: `hits` has room for eight past any count.
+                _mm_storeu_si128(
+                    at.add(n) as *mut __m128i,
+                    _mm_add_epi32(_mm_set1_epi32(q as i32), COMPACT[low]),
+                );
+                n += low.count_ones() as usize;
+                _mm_storeu_si128(
+                    at.add(n) as *mut __m128i,
+                    _mm_add_epi32(_mm_set1_epi32(q as i32 + 4), COMPACT[high]),
+                );
+                n += high.count_ones() as usize;
+                q += 8;
+            }
+        }
+        n
+    }
+
     /// The force on held particle `i` of cell `c` when some neighbour sits
     /// exactly on its centre: such a pair pushes along a direction drawn
     /// from the two ids. Sums in (cell, id) order.
@@ -766,6 +928,7 @@ mod tests {
                 r_min: 0.5,
                 image: MinImage::new(&grid),
                 avx2: true,
+                f32_ok: true,
             };
             let mut st = crate::rng::CellStream::new(3, 4, 5);
             let n = 203;
@@ -789,6 +952,19 @@ mod tests {
             };
             let mut a = vec![0u32; n];
             let mut b = vec![0u32; n + 4];
+            let mut c = vec![0u32; n + 8];
+            let far = [f32::MAX / 4.0; 8];
+            let to32 =
+                |v: &[f64]| -> Vec<f32> { v[..n].iter().map(|&x| x as f32).chain(far).collect() };
+            let (x32, y32, z32) = (to32(&x), to32(&y), to32(&z));
+            let r32: Vec<f32> = r.iter().map(|&v| v as f32).chain(far).collect();
+            let c32 = Columns32 {
+                x: &x32,
+                y: &y32,
+                z: &z32,
+                r: &r32,
+                origin: [0.0; 3],
+            };
             for runs in [
                 vec![(0, n)],
                 vec![(3, n - 2)],
@@ -805,6 +981,29 @@ mod tests {
                                 law.hits_avx2::<$mono, $fold>(&cols, &runs, 7, pi, ri, &mut b)
                             };
                             assert_eq!(&a[..ka], &b[..kb], "{runs:?} {ri} {} {}", $mono, $fold);
+                            // The single-precision prefilter: the exact hits
+                            // and perhaps a few just beyond the contact.
+                            let kc = unsafe {
+                                law.hits_f32::<$mono, $fold>(&c32, &runs, 7, pi, ri, &mut c)
+                            };
+                            let exact: Vec<u32> = c[..kc]
+                                .iter()
+                                .copied()
+                                .filter(|&q| {
+                                    let q = q as usize;
+                                    let d2 = law.d2::<$fold>(&cols, q, pi);
+                                    let rj = if $mono { ri } else { r[q] };
+                                    let c = (ri + rj) * law.inflate;
+                                    d2 < c * c
+                                })
+                                .collect();
+                            assert_eq!(
+                                &a[..ka],
+                                &exact[..],
+                                "f32 {runs:?} {ri} {} {}",
+                                $mono,
+                                $fold
+                            );
                             ka
                         }};
                     }
