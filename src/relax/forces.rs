@@ -1,13 +1,17 @@
-//! Pair forces of the overlap energy, cell by cell.
+//! Pair forces of the overlap energy, row of cells by row of cells.
 //!
-//! No neighbour lists: for every owned cell the centres (and radii) of the
-//! up to 27 cells around it are gathered once into contiguous columns, in
-//! (cell, id) order — the order of the neighbour cells, which depends only
-//! on global coordinates, then the store order within a cell — and every
-//! particle of the cell is tested against all of them, branch-free; the
-//! force sums those within the inflated contact in that order. The columns
-//! are the same on every rank and for any thread count, so a force's bits
-//! are too.
+//! No neighbour lists: for every row of owned cells (the cells along the
+//! fastest axis) the centres (and radii) of the up to 9 rows around it are
+//! gathered once into contiguous columns, each row in store order (cells
+//! along the row, ids within a cell), the rows in order of their global
+//! coordinates. The candidates of a particle are, in each gathered row, the
+//! run of the three cells around its own; a branch-free distance test
+//! (eight candidates at a time in single precision with a slack where the
+//! box allows it, four in double precision otherwise, or one) keeps those
+//! within the inflated contact, and the pair force sums them in that order
+//! (a candidate the slack lets through adds an exact zero). The columns are
+//! the same on every rank and for any thread count, so a force's bits are
+//! too, whichever test runs.
 //!
 //! A particle stays within `skin_cap` of the box of the cell it was binned in
 //! (see [`super::Geometry`]), so no pair outside the 27 cells can touch.

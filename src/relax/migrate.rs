@@ -89,8 +89,8 @@ enum Destination {
 }
 
 /// Re-bins the owned particles (migrating those that left this rank's
-/// planes), rebuilds the halos and the neighbour lists, and re-anchors the
-/// drift. Collective.
+/// planes) and rebuilds the halos. Collective; an allocation that fails on
+/// any rank fails on all.
 pub(super) fn rebin(
     plan: &Plan,
     comm: &dyn Comm,

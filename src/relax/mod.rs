@@ -11,21 +11,30 @@
 //! margin well before the energy itself reaches zero.
 //!
 //! The pieces:
-//! * [`forces`]: Verlet neighbour lists built from the cells, the pair force
-//!   and the overlap statistics;
+//! * [`forces`]: the cell-major force kernel (no neighbour lists: each row of
+//!   cells gathers its neighbourhood once into contiguous columns, a
+//!   vectorised distance test picks the candidates of every particle, the
+//!   pair force sums them), and the overlap statistics;
 //! * [`fire`]: the integrator and its exact (fixed-point) global sums;
 //! * [`migrate`]: re-binning into cells sorted by (cell, id), migration of
 //!   particles to the neighbour rank owning their new plane, halo rebuild.
 //!
-//! Determinism: a particle's force sums its neighbours in list order, and the
-//! list is built in (cell, id) order from positions only; the integrator is
-//! per particle except for the FIRE power and norms, which are fixed-point
-//! integer sums, and the decisions to re-bin or stop, which are maxima. So
-//! the result is the same bits for any number of ranks or threads.
+//! Memory: the store (centre f64, id, radius when they vary) and single-
+//! precision velocities and forces; masses, the FIRE terms and the drift
+//! are derived when needed. [`bytes_per_sphere`] is the peak, which the run
+//! checks before it starts.
 //!
-//! Between re-bins a particle may drift at most `skin` from where it was
-//! binned; the cell edge leaves room for that (the grid of a relaxing run is
-//! built with a cell edge of `max_diameter * (1 + RELAX_SKIN)`).
+//! Determinism: a particle's force sums its candidates in an order fixed by
+//! global cell coordinates and ids (the gathered columns are the same on
+//! every rank); the integrator is per particle except for the FIRE power and
+//! norms, which are fixed-point integer sums, and the decisions to re-bin or
+//! stop, which are maxima. So the result is the same bits for any number of
+//! ranks or threads.
+//!
+//! Between re-bins a particle may stray at most `skin_cap` outside the box of
+//! the cell it was binned in; the cell edge leaves room for that (the grid of
+//! a relaxing run is built with a cell edge of
+//! `max_diameter * (1 + RELAX_SKIN)`).
 
 mod fire;
 mod forces;
@@ -42,8 +51,8 @@ use std::ops::Range;
 
 /// Relative extra cell edge a relaxing run's grid needs: build it with
 /// `CellGrid::new(lo, len, periodic, max_diameter * (1.0 + RELAX_SKIN))`.
-/// The margin `RELAX_SKIN * max_diameter` is what particles may drift
-/// between re-binnings. (A grid without it still works, but re-bins at every
+/// The margin `RELAX_SKIN * max_diameter` is what particles may stray from
+/// their cells between re-binnings. (A grid without it still works, but re-bins at every
 /// iteration.)
 pub const RELAX_SKIN: f64 = 0.2;
 
@@ -144,8 +153,8 @@ impl Geometry {
     }
 }
 
-/// A drift relative to the drift `allowed` (`> 1`: the lists may miss a
-/// pair; `0`: no drift at all).
+/// A drift relative to the drift `allowed` (`> 1`: a pair may be missed:
+/// re-bin; `0`: no drift at all).
 #[inline]
 fn drift_ratio(drift: f64, allowed: f64) -> f64 {
     if drift == 0.0 {
@@ -174,14 +183,16 @@ struct Work {
 }
 
 /// Bytes relaxation holds per owned sphere at its peak (a re-binning: the
-/// store's centres, ids and radii, velocities and forces, and the new copy
-/// of the centres with the sort's index and destination), without the
-/// halos. `mono`: one radius for all (no radius column).
+/// store's centres, ids and radii, velocities and forces, the new copy of
+/// the centres and the sort's order), without the halos, plus what the
+/// allocator and the small columns add (measured: 93-95 bytes per sphere
+/// above the process's base for 6e5 and 1e6 monodisperse spheres). `mono`:
+/// one radius for all (no radius column).
 pub fn bytes_per_sphere(mono: bool) -> f64 {
     let radius = if mono { 0.0 } else { 8.0 };
     // store: centre, id, radius; work: velocity, force; re-bin: the new
-    // centres (or ids, radii, velocities), the order, the destinations.
-    (24.0 + 8.0 + radius) + (12.0 + 12.0) + 24.0 + 4.0 + 4.0
+    // centres, the order; slack.
+    (24.0 + 8.0 + radius) + (12.0 + 12.0) + 24.0 + 4.0 + 12.0
 }
 
 /// A vector of `n` copies of `value`, or an error naming `what` when the

@@ -330,9 +330,9 @@ fn an_allocation_that_fails_is_a_typed_one_line_error() {
 
 #[test]
 fn bytes_per_sphere_covers_the_peak_columns() {
-    // Store (centre, id), velocity and force (f32), the new column of a
-    // re-binning and its two u32 indices; a radius column each when they vary.
-    assert_eq!(bytes_per_sphere(true), 88.0);
-    assert_eq!(bytes_per_sphere(false), 96.0);
+    // Store (centre, id), velocity and force (f32), the new centres of a
+    // re-binning and its order, slack; a radius column when they vary.
+    assert_eq!(bytes_per_sphere(true), 96.0);
+    assert_eq!(bytes_per_sphere(false), 104.0);
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }
