@@ -119,12 +119,12 @@ pub struct Cli {
     /// off for one radius and more for a size distribution (it keeps smaller spheres).
     #[arg(long, value_name = "N")]
     pub count: Option<f64>,
-    /// Threads per rank, 1 to 1024 [default: all cores, or RAYON_NUM_THREADS].
     /// Relaxation: grow the spheres to their radii in N steps, an integer in [0, 1000000];
     /// more steps is a slower growth and a denser jam, 0 places them at their final radii
     /// [default: 0 up to a target of 0.60, more steps the higher the target].
     #[arg(long, value_name = "N")]
     pub growth_steps: Option<i64>,
+    /// Threads per rank, 1 to 1024 [default: all cores, or RAYON_NUM_THREADS].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }

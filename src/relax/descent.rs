@@ -75,10 +75,10 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         clock: &'a mut StageClock,
         progress: P,
         (n_global, fraction, seed): (u64, f64, u64),
-    ) -> Self {
-        let stats = forces::forces(plan, particles, &mut work, &geo, seed);
+    ) -> crate::Result<Self> {
+        let stats = super::together(comm, forces::forces(plan, particles, &mut work, &geo, seed))?;
         let max_overlap = comm.max_f64(stats.max_overlap);
-        Minimiser {
+        Ok(Minimiser {
             plan,
             comm,
             particles,
@@ -97,21 +97,23 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             n_global,
             fraction,
             seed,
-        }
+        })
     }
 
     /// Sets the growth factor (the pair law sees radii `scale * r`) and
     /// computes the forces of the grown spheres.
-    pub fn set_scale(&mut self, scale: f64) {
+    pub fn set_scale(&mut self, scale: f64) -> crate::Result<()> {
         self.geo.scale = scale;
-        self.stats = forces::forces(
+        let stats = forces::forces(
             self.plan,
             self.particles,
             &mut self.work,
             &self.geo,
             self.seed,
         );
+        self.stats = super::together(self.comm, stats)?;
         self.max_overlap = self.comm.max_f64(self.stats.max_overlap);
+        Ok(())
     }
 
     /// Packing fraction of the grown spheres.
@@ -180,7 +182,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         } else {
             ghost::refresh_halo(plan, comm, p, &mut w.pos);
         }
-        self.stats = forces::forces(plan, p, w, g, self.seed);
+        self.stats = super::together(comm, forces::forces(plan, p, w, g, self.seed))?;
         self.max_overlap = comm.max_f64(self.stats.max_overlap);
         Ok(())
     }

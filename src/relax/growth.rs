@@ -146,7 +146,7 @@ pub(super) fn grow<P: FnMut(&str)>(
 ) -> crate::Result<End> {
     let limit = params.max_iterations;
     for k in 0..schedule.steps {
-        m.set_scale(schedule.factor(k));
+        m.set_scale(schedule.factor(k))?;
         let budget = if k == 0 {
             START_ITERATIONS
         } else {
@@ -166,7 +166,7 @@ pub(super) fn grow<P: FnMut(&str)>(
             return Ok(End::OutOfTime);
         }
     }
-    m.set_scale(1.0);
+    m.set_scale(1.0)?;
     m.descend(params.tolerance, limit, Some(&mut Stall::default()), true)
 }
 

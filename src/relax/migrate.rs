@@ -97,6 +97,9 @@ pub(super) fn rebin(
     particles: &mut Particles,
     work: &mut Work,
 ) -> crate::Result<()> {
+    // The single-precision columns are derived; the next force pass
+    // rebuilds them (they are not part of the re-bin's peak).
+    work.single.clear();
     let grid = &plan.grid;
     let slab = grid.slab_axis();
     let planes = grid.planes();

@@ -239,6 +239,9 @@ struct Work {
     vel: Vec<[f32; 3]>,
     /// Forces on the owned particles.
     force: Vec<[f32; 3]>,
+    /// Single-precision centres of every held particle (the force
+    /// kernel's prefilter; rebuilt by every force pass, freed at a re-bin).
+    single: forces::Single,
 }
 
 /// Bytes relaxation holds per owned sphere at its peak (a re-binning: the
@@ -328,6 +331,7 @@ pub fn relax(
         owned: owned.clone(),
         vel: Vec::new(),
         force: Vec::new(),
+        single: forces::Single::default(),
     };
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
@@ -337,7 +341,7 @@ pub fn relax(
     let figures = (n_global, packing_fraction, params.seed);
     let mut m = descent::Minimiser::new(
         plan, comm, particles, work, geo, fire, clock, progress, figures,
-    );
+    )?;
     let (end, growth_steps) = match schedule {
         Some(schedule) => (growth::grow(&mut m, &schedule, params)?, schedule.steps),
         None => {
@@ -420,9 +424,10 @@ pub mod bench {
                 owned: owned.clone(),
                 vel: vec![[0.0; 3]; owned.len()],
                 force: Vec::new(),
+                single: forces::Single::default(),
             };
             migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
-            let stats = forces::forces(plan, &particles, &mut work, &geo, seed);
+            let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
             Relaxing {
                 fire: fire::Fire::new(owned.len() as u64, lo),
                 particles,
@@ -441,7 +446,7 @@ pub mod bench {
             if migrate::max_drift(plan, p, w, g) > 1.0 {
                 migrate::rebin(plan, comm, p, w).unwrap();
             }
-            self.stats = forces::forces(plan, p, w, g, self.seed);
+            self.stats = forces::forces(plan, p, w, g, self.seed).unwrap();
             self.stats.max_overlap
         }
     }

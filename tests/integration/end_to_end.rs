@@ -159,6 +159,23 @@ fn help_explains_every_option() {
     ] {
         assert!(text.contains(opt), "--help lacks {opt}");
     }
+    // Every option's own text follows it (not the next option's).
+    let line = |opt: &str| {
+        text.lines()
+            .find(|l| l.trim_start().starts_with(opt))
+            .unwrap_or_else(|| panic!("no --help line for {opt}"))
+            .to_string()
+    };
+    assert!(
+        line("--threads").contains("Threads per rank"),
+        "{}",
+        line("--threads")
+    );
+    assert!(
+        !line("--growth-steps").contains("Threads"),
+        "{}",
+        line("--growth-steps")
+    );
 }
 
 #[test]

@@ -1,17 +1,17 @@
 //! Pair forces of the overlap energy, row of cells by row of cells.
 //!
-//! No neighbour lists: for every row of owned cells (the cells along the
-//! fastest axis) the centres (and radii) of the up to 9 rows around it are
-//! gathered once into contiguous columns, each row in store order (cells
-//! along the row, ids within a cell), the rows in order of their global
-//! coordinates. The candidates of a particle are, in each gathered row, the
-//! run of the three cells around its own; a branch-free distance test
-//! (eight candidates at a time in single precision with a slack where the
-//! box allows it, four in double precision otherwise, or one) keeps those
-//! within the (scaled, inflated) contact, and the pair force sums them in order
-//! (a candidate the slack lets through adds an exact zero). The columns are
-//! the same on every rank and for any thread count, so a force's bits are
-//! too, whichever test runs.
+//! No neighbour lists and no copies: the rows of cells along the fastest
+//! axis are contiguous in the store (cells along the row, ids within a
+//! cell), so the candidates of a particle are, in each of the up to 9 rows
+//! around its own (in order of their global coordinates), the run of the
+//! store holding the three cells around its cell ([`gather`]). A
+//! branch-free distance test (eight candidates at a time in single
+//! precision, from columns of every held particle built once per pass, with
+//! a slack; or the exact test alone) keeps those within the (scaled,
+//! inflated) contact, and the pair force sums them in order in double
+//! precision (a candidate the slack lets through adds an exact zero). The
+//! candidates and their order are the same on every rank and for any
+//! thread count, so a force's bits are too, whichever test runs.
 //!
 //! A particle stays within `skin_cap` of the box of the cell it was binned in
 //! (see [`super::Geometry`]), so no pair outside the 27 cells can touch.
@@ -28,6 +28,7 @@ mod pair;
 #[cfg(test)]
 mod tests;
 
+pub(super) use gather::Single;
 use gather::*;
 use pair::*;
 
@@ -130,9 +131,6 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
     [1.0, 0.0, 0.0]
 }
 
-/// Centre of the spare entries: far from everything, finite.
-const FAR: f64 = 1e200;
-
 /// The rows of owned cells: runs of `n[d]` consecutive local cells.
 fn rows(plan: &Plan, particles: &Particles) -> Vec<(Range<usize>, Range<usize>)> {
     let nd = plan.grid.n[plan.grid.order[2]];
@@ -150,7 +148,7 @@ pub(super) fn forces(
     work: &mut Work,
     geo: &Geometry,
     seed: u64,
-) -> Overlaps {
+) -> crate::Result<Overlaps> {
     match &particles.radius {
         Radii::Uniform(r) => forces_with::<true>(plan, particles, work, geo, seed, *r),
         Radii::PerParticle(_) => forces_with::<false>(plan, particles, work, geo, seed, 0.0),
@@ -167,8 +165,24 @@ fn forces_with<const MONO: bool>(
     geo: &Geometry,
     seed: u64,
     r_mono: f64,
-) -> Overlaps {
+) -> crate::Result<Overlaps> {
     let image = MinImage::new(&plan.grid);
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    let law = PairLaw {
+        inflate: geo.inflate,
+        scale: geo.scale,
+        r_min: geo.r_min,
+        image,
+        origin: plan.grid.lo,
+        slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
+    };
+    if law.slack.is_some() {
+        work.single
+            .build(particles, &work.pos, law.origin, law.scale)?;
+    }
     let o = work.owned.start;
     let items = rows(plan, particles);
     // The force slice of every item (consecutive, covering the owned range).
@@ -179,41 +193,37 @@ fn forces_with<const MONO: bool>(
         slices.push(head);
         rest = tail;
     }
-    let (pos, vel) = (&work.pos, &work.vel);
-    let law = PairLaw {
-        inflate: geo.inflate,
-        scale: geo.scale,
-        r_min: geo.r_min,
-        image,
-        #[cfg(target_arch = "x86_64")]
-        avx2: std::is_x86_feature_detected!("avx2"),
-        #[cfg(not(target_arch = "x86_64"))]
-        avx2: false,
-        f32_ok: f32_accurate_enough(&plan.grid, geo),
+    let radii: &[f64] = match &particles.radius {
+        Radii::PerParticle(v) => v,
+        Radii::Uniform(_) => &[],
     };
-    items
+    let row = Row {
+        law: &law,
+        plan,
+        particles,
+        exact: Exact {
+            pos: &work.pos,
+            r: radii,
+        },
+        single: &work.single,
+        vel: &work.vel,
+        o,
+        seed,
+        r_mono,
+    };
+    Ok(items
         .into_par_iter()
         .zip(slices)
-        .map_init(Gathered::default, |near, ((cells, members), out)| {
-            let row = Row {
-                law: &law,
-                plan,
-                particles,
-                pos,
-                vel,
-                o,
-                seed,
-                r_mono,
-            };
+        .map_init(Vec::new, |hits, ((cells, members), out)| {
             #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx2") {
+            if avx2 {
                 // SAFETY: the CPU has AVX2. (Same bits as the portable
                 // path: no fused operations, IEEE sqrt and division.)
-                return unsafe { row.run_avx2::<MONO>(near, cells, members, out) };
+                return unsafe { row.run_avx2::<MONO>(hits, cells, members, out) };
             }
-            row.run::<MONO>(near, cells, members, out)
+            row.run::<MONO>(hits, cells, members, out)
         })
-        .reduce(Overlaps::default, Overlaps::merge)
+        .reduce(Overlaps::default, Overlaps::merge))
 }
 
 /// What the force kernel of one row of cells reads.
@@ -221,7 +231,8 @@ struct Row<'a> {
     law: &'a PairLaw,
     plan: &'a Plan,
     particles: &'a Particles,
-    pos: &'a [[f64; 3]],
+    exact: Exact<'a>,
+    single: &'a Single,
     vel: &'a [[f32; 3]],
     o: usize,
     seed: u64,
@@ -234,44 +245,48 @@ impl Row<'_> {
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2<const MONO: bool>(
         &self,
-        near: &mut Gathered,
+        hits: &mut Vec<u32>,
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
     ) -> Overlaps {
-        self.run::<MONO>(near, cells, members, out)
+        self.run::<MONO>(hits, cells, members, out)
     }
 
     /// Forces on the particles of the row `cells` (store range `members`)
-    /// into `out`.
+    /// into `out`. `hits`: scratch.
     #[inline(always)]
     fn run<const MONO: bool>(
         &self,
-        near: &mut Gathered,
+        hits: &mut Vec<u32>,
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
     ) -> Overlaps {
-        let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.pos);
+        let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.exact.pos);
         let mut stats = Overlaps::default();
-        near.fill(plan, particles, pos, cells.start, law);
+        let near = Neighbourhood::of_row(plan, cells.start);
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
         let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
         for (k, c) in cells.enumerate() {
-            let (runs, own) = near.runs(plan, k);
-            let cell = particles.cell(c);
+            let runs = near.runs(plan, particles, k);
+            let runs = runs.as_slice();
+            let candidates: usize = runs.iter().map(|&(lo, hi)| hi - lo).sum();
+            if hits.len() < candidates + 8 {
+                hits.resize(candidates + 8, 0);
+            }
             cc[d] = k;
             let folded = near_face(&plan.grid, cc);
-            for i in cell.clone() {
-                let me = own + (i - cell.start);
+            for i in particles.cell(c) {
                 let r0 = if MONO { self.r_mono } else { particles.r(i) }; // requested
                 let mass = || 1.0 / super::fire::mass(r0, law.r_min);
                 let (ri, inv_m) = (r0 * law.scale, if MONO { inv_m_mono } else { mass() });
+                let (e, s) = (self.exact, self.single);
                 let (mut acc, worst, ends, coincident) = if folded {
-                    law.particle::<MONO, true>(near, runs.as_slice(), me, pos[i], ri)
+                    law.particle::<MONO, true>(e, s, runs, i, pos[i], ri, hits)
                 } else {
-                    law.particle::<MONO, false>(near, runs.as_slice(), me, pos[i], ri)
+                    law.particle::<MONO, false>(e, s, runs, i, pos[i], ri, hits)
                 };
                 if coincident {
                     acc = law.slow(plan, particles, pos, c, i, self.seed);

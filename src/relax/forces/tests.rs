@@ -1,11 +1,12 @@
 use super::*;
 
-/// The AVX2 distance test keeps exactly the candidates the portable one
-/// keeps, in the same order (so the forces are the same bits on any
-/// CPU), for folded and plain separations, one and many radii, and
-/// candidates right at the contact distance.
+/// The single-precision prefilter keeps every candidate the exact test
+/// keeps, in the same order, and perhaps a few just beyond the contact (so
+/// the forces are the same bits with or without it), for folded and plain
+/// separations, one and many radii, candidates right at the contact
+/// distance, and the widest slack a long box gets.
 #[test]
-fn avx2_and_portable_distance_tests_agree() {
+fn prefilter_keeps_what_the_exact_test_keeps() {
     #[cfg(target_arch = "x86_64")]
     {
         if !std::is_x86_feature_detected!("avx2") {
@@ -17,81 +18,54 @@ fn avx2_and_portable_distance_tests_agree() {
             scale: 1.0,
             r_min: 0.5,
             image: MinImage::new(&grid),
-            avx2: true,
-            f32_ok: true,
+            origin: grid.lo,
+            slack: Some(SLACK),
         };
         let mut st = crate::rng::CellStream::new(3, 4, 5);
         let n = 203;
-        let mut x: Vec<f64> = (0..n + 4).map(|_| 10.0 * st.uniform()).collect();
-        let mut y: Vec<f64> = (0..n + 4).map(|_| 8.0 * st.uniform()).collect();
-        let mut z: Vec<f64> = (0..n + 4).map(|_| 6.0 * st.uniform()).collect();
-        let r: Vec<f64> = (0..n + 4).map(|_| 0.5 + st.uniform()).collect();
-        let pi = [x[7], y[7], z[7]];
+        let mut pos: Vec<[f64; 3]> = (0..n)
+            .map(|_| [10.0 * st.uniform(), 8.0 * st.uniform(), 6.0 * st.uniform()])
+            .collect();
+        let r: Vec<f64> = (0..n).map(|_| 0.5 + st.uniform()).collect();
+        let pi = pos[7];
         // Exactly at the contact distance (mono), and just inside.
-        x[11] = pi[0] + 2.0 * 1.001;
-        x[12] = pi[0] + (2.0 * 1.001f64).next_down();
-        for q in [11, 12] {
-            y[q] = pi[1];
-            z[q] = pi[2];
-        }
-        let cols = Columns {
-            x: &x,
-            y: &y,
-            z: &z,
-            r: &r,
+        pos[11] = [pi[0] + 2.0 * 1.001, pi[1], pi[2]];
+        pos[12] = [pi[0] + (2.0 * 1.001f64).next_down(), pi[1], pi[2]];
+        let particles = Particles {
+            radius: Radii::PerParticle(r.clone()),
+            ..Particles::empty(1, None)
         };
-        let mut a = vec![0u32; n];
-        let mut b = vec![0u32; n + 4];
+        let mut single = Single::default();
+        single.build(&particles, &pos, law.origin, 1.0).unwrap();
+        let exact = Exact { pos: &pos, r: &r };
+        let mut a = vec![0u32; n + 8];
         let mut c = vec![0u32; n + 8];
-        let far = [f32::MAX / 4.0; 8];
-        let to32 =
-            |v: &[f64]| -> Vec<f32> { v[..n].iter().map(|&x| x as f32).chain(far).collect() };
-        let (x32, y32, z32) = (to32(&x), to32(&y), to32(&z));
-        let r32: Vec<f32> = r.iter().map(|&v| v as f32).chain(far).collect();
-        let c32 = Columns32 {
-            x: &x32,
-            y: &y32,
-            z: &z32,
-            r: &r32,
-            origin: [0.0; 3],
-        };
         for runs in [
             vec![(0, n)],
             vec![(3, n - 2)],
             vec![(5, 9), (9, 9), (20, 31), (40, 47)],
             vec![(0, 0)],
         ] {
-            for ri in [1.0, 2.5] {
+            for (ri, slack) in [(1.0, SLACK), (2.5, SLACK), (1.0, SLACK_MAX)] {
                 macro_rules! same {
                     ($mono:literal, $fold:literal) => {{
-                        let ka = law.hits_scalar::<$mono, $fold>(&cols, &runs, 7, pi, ri, &mut a);
-                        // SAFETY: AVX2 checked above.
-                        let kb = unsafe {
-                            law.hits_avx2::<$mono, $fold>(&cols, &runs, 7, pi, ri, &mut b)
+                        let ka = law.hits_scalar::<$mono, $fold>(exact, &runs, 7, pi, ri, &mut a);
+                        // SAFETY: AVX2 checked above; eight spare entries.
+                        let kc = unsafe {
+                            law.hits_f32::<$mono, $fold>(&single, slack, &runs, 7, pi, ri, &mut c)
                         };
-                        assert_eq!(&a[..ka], &b[..kb], "{runs:?} {ri} {} {}", $mono, $fold);
-                        // The single-precision prefilter: the exact hits
-                        // and perhaps a few just beyond the contact.
-                        let kc =
-                            unsafe { law.hits_f32::<$mono, $fold>(&c32, &runs, 7, pi, ri, &mut c) };
-                        let exact: Vec<u32> = c[..kc]
+                        let kept: Vec<u32> = c[..kc]
                             .iter()
                             .copied()
                             .filter(|&q| {
                                 let q = q as usize;
-                                let d2 = law.d2::<$fold>(&cols, q, pi);
+                                let d2 = law.d2::<$fold>(exact, q, pi);
                                 let rj = if $mono { ri } else { r[q] };
                                 let c = (ri + rj) * law.inflate;
                                 d2 < c * c
                             })
                             .collect();
-                        assert_eq!(
-                            &a[..ka],
-                            &exact[..],
-                            "f32 {runs:?} {ri} {} {}",
-                            $mono,
-                            $fold
-                        );
+                        assert_eq!(&a[..ka], &kept[..], "{runs:?} {ri} {} {}", $mono, $fold);
                         ka
                     }};
                 }
@@ -105,4 +79,23 @@ fn avx2_and_portable_distance_tests_agree() {
             }
         }
     }
+}
+
+/// The slack widens with the box's length in contact distances, and the
+/// prefilter is off beyond the widest slack.
+#[test]
+fn slack_grows_with_the_box() {
+    let geo = |r: f64| Geometry {
+        inflate: 1.001,
+        skin_cap: 0.0,
+        limited: [true; 3],
+        r_min: r,
+        step: 0.1,
+        scale: 1.0,
+    };
+    let grid = crate::grid::CellGrid::new([0.0; 3], [1.0; 3], [true; 3], 0.0024);
+    assert_eq!(f32_slack(&grid, &geo(0.005)), Some(SLACK));
+    let s = f32_slack(&grid, &geo(0.0001)).unwrap();
+    assert!(s > SLACK && s <= SLACK_MAX, "{s}");
+    assert_eq!(f32_slack(&grid, &geo(1e-6)), None);
 }
