@@ -124,7 +124,8 @@ pub struct Cli {
     /// [default: 0 up to a target of 0.60, more steps the higher the target].
     #[arg(long, value_name = "N")]
     pub growth_steps: Option<i64>,
-    /// Threads per rank, 1 to 1024 [default: all cores, or RAYON_NUM_THREADS].
+    /// Threads per rank, 1 to 1024 [default: RAYON_NUM_THREADS, or the node's cores
+    /// shared among its ranks (2 ranks on 8 cores: 4 each)].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }
@@ -493,7 +494,12 @@ fn run_cli(cli: &Cli, comm: &dyn Comm) -> Result<()> {
         ));
     }
     let scene = cli.scene()?;
-    if let Some(n) = cli.threads {
+    // Several ranks on one node share its cores rather than each starting
+    // a thread per core (the bits do not depend on the thread count).
+    let ranks_here = comm.ranks_on_node();
+    let shared = (ranks_here > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none())
+        .then(|| (rayon::current_num_threads() / ranks_here).max(1));
+    if let Some(n) = cli.threads.or(shared) {
         // The global pool, not `install`: the stages must stay on the thread
         // that talks to the other ranks.
         rayon::ThreadPoolBuilder::new()

@@ -34,6 +34,11 @@ pub trait Comm: Sync {
     fn rank(&self) -> usize;
     /// Number of ranks.
     fn size(&self) -> usize;
+    /// Number of ranks on this rank's node (sharing its memory and cores).
+    /// Collective.
+    fn ranks_on_node(&self) -> usize {
+        1
+    }
     /// Sum of a `u64` over all ranks.
     fn sum_u64(&self, value: u64) -> u64;
     /// Sum of a `u128` over all ranks (exact fixed-point volume sums).

@@ -151,6 +151,10 @@ impl Comm for Mpi {
         self.size
     }
 
+    fn ranks_on_node(&self) -> usize {
+        self.comm().split_shared(self.rank as Rank).size() as usize
+    }
+
     fn sum_u64(&self, value: u64) -> u64 {
         let mut sum = 0u64;
         self.comm()

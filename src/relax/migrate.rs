@@ -100,6 +100,7 @@ pub(super) fn rebin(
     // The single-precision columns are derived; the next force pass
     // rebuilds them (they are not part of the re-bin's peak).
     work.single.clear();
+    work.lists.clear();
     let grid = &plan.grid;
     let slab = grid.slab_axis();
     let planes = grid.planes();

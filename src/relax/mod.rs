@@ -242,19 +242,26 @@ struct Work {
     /// Single-precision centres of every held particle (the force
     /// kernel's prefilter; rebuilt by every force pass, freed at a re-bin).
     single: forces::Single,
+    /// The kernel's candidate lists (owned particles; freed at a re-bin).
+    lists: forces::Lists,
 }
 
-/// Bytes relaxation holds per owned sphere at its peak (a re-binning: the
-/// store's centres, ids and radii, velocities and forces, the new copy of
-/// the centres and the sort's order), without the halos, plus what the
-/// allocator and the small columns add (measured: 93-95 bytes per sphere
-/// above the process's base for 6e5 and 1e6 monodisperse spheres). `mono`:
-/// one radius for all (no radius column).
+/// Bytes relaxation holds per owned sphere at its peak, without the halos,
+/// plus what the allocator and the small columns add (12; measured: 93-95
+/// bytes per sphere above the process's base for 6e5 and 1e6 monodisperse
+/// spheres before the candidate lists). The peak is the larger of a
+/// re-binning (the store's centres, ids and radii, velocities and forces,
+/// the new copy of the centres and the sort's order) and an iteration (the
+/// store, velocities and forces, the single-precision columns and the
+/// candidate lists at their budget). `mono`: one radius for all (no radius
+/// column).
 pub fn bytes_per_sphere(mono: bool) -> f64 {
     let radius = if mono { 0.0 } else { 8.0 };
-    // store: centre, id, radius; work: velocity, force; re-bin: the new
-    // centres, the order; slack.
-    (24.0 + 8.0 + radius) + (12.0 + 12.0) + 24.0 + 4.0 + 12.0
+    let store = 24.0 + 8.0 + radius;
+    let rebin = store + (12.0 + 12.0) + 24.0 + 4.0;
+    let single = 12.0 + radius / 2.0;
+    let iterate = store + (12.0 + 12.0) + single + forces::LIST_BYTES_PER_SPHERE;
+    rebin.max(iterate) + 12.0
 }
 
 /// A vector of `n` copies of `value`, or an error naming `what` when the
@@ -332,6 +339,7 @@ pub fn relax(
         vel: Vec::new(),
         force: Vec::new(),
         single: forces::Single::default(),
+        lists: forces::Lists::default(),
     };
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
@@ -425,6 +433,7 @@ pub mod bench {
                 vel: vec![[0.0; 3]; owned.len()],
                 force: Vec::new(),
                 single: forces::Single::default(),
+                lists: forces::Lists::default(),
             };
             migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
             let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
@@ -436,6 +445,24 @@ pub mod bench {
                 stats,
                 seed,
             }
+        }
+
+        /// The same relaxation without candidate lists (the prefilter at
+        /// every pass): for the test that the lists change no bit.
+        pub fn without_lists(mut self) -> Self {
+            self.work.lists.disabled = true;
+            self.work.lists.clear();
+            self
+        }
+
+        /// Force passes so far that reused the candidate lists.
+        pub fn passes_with_lists(&self) -> u64 {
+            self.work.lists.reused
+        }
+
+        /// The centres of the held particles, in store order.
+        pub fn positions(&self) -> &[[f64; 3]] {
+            &self.work.pos
         }
 
         /// One iteration: a FIRE step, a re-bin if some particle strayed

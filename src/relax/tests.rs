@@ -331,9 +331,41 @@ fn an_allocation_that_fails_is_a_typed_one_line_error() {
 
 #[test]
 fn bytes_per_sphere_covers_the_peak_columns() {
-    // Store (centre, id), velocity and force (f32), the new centres of a
-    // re-binning and its order, slack; a radius column when they vary.
-    assert_eq!(bytes_per_sphere(true), 96.0);
-    assert_eq!(bytes_per_sphere(false), 104.0);
+    // An iteration's peak: store (centre, id), velocity and force (f32),
+    // single-precision centres, candidate lists at their budget (9.5
+    // entries of 4 bytes and a 2-byte count), slack; a radius column (and
+    // its single-precision copy) when they vary. A re-binning's (the new
+    // centres and the order instead of the lists) is lower.
+    assert_eq!(bytes_per_sphere(true), 120.0);
+    assert_eq!(bytes_per_sphere(false), 132.0);
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
+}
+
+/// The candidate lists (reused between force passes while no particle
+/// moved far) give the same bits as the prefilter at every pass, one size
+/// periodic and a size distribution between walls, through re-bins.
+#[test]
+fn candidate_lists_change_no_bit() {
+    for (sizes, periodic, target) in [
+        ("1.0", [true; 3], 0.60),
+        ("uniform:0.5,1.0", [false; 3], 0.55),
+    ] {
+        let s = place([0.0; 3], [14.0; 3], periodic, sizes, target, 3);
+        let start = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
+        let (mut a, mut b) = (start.clone(), start.without_lists());
+        for it in 0..120 {
+            a.iteration(&s.plan, &Local);
+            b.iteration(&s.plan, &Local);
+            let bits = |r: &bench::Relaxing| -> Vec<[u64; 3]> {
+                r.positions().iter().map(|p| p.map(f64::to_bits)).collect()
+            };
+            assert!(bits(&a) == bits(&b), "{sizes}: iteration {it} differs");
+        }
+        assert!(
+            a.passes_with_lists() > 20,
+            "{sizes}: {} passes with lists",
+            a.passes_with_lists()
+        );
+        assert_eq!(b.passes_with_lists(), 0);
+    }
 }

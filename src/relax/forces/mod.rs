@@ -24,12 +24,15 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 mod gather;
+mod lists;
 mod pair;
 #[cfg(test)]
 mod tests;
 
 pub(super) use gather::Single;
 use gather::*;
+pub(crate) use lists::Lists;
+pub use lists::BYTES_PER_SPHERE as LIST_BYTES_PER_SPHERE;
 use pair::*;
 
 /// Salt of the tie-break directions (distinct from the stage salts in `rng`).
@@ -178,13 +181,28 @@ fn forces_with<const MONO: bool>(
         image,
         origin: plan.grid.lo,
         slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
+        avx2,
     };
-    if law.slack.is_some() {
+    // Reuse the candidate lists when no particle moved too far since they
+    // were built; else build them in this pass (or run without them).
+    let lists_on = law.slack.is_some() && !work.lists.refused && !work.lists.disabled;
+    let reuse = lists_on && work.lists.usable(&law, &work.single, &work.pos, geo);
+    if law.slack.is_some() && !reuse {
         work.single
             .build(particles, &work.pos, law.origin, law.scale)?;
     }
+    work.lists.reused += reuse as u64;
+    let mode = match (reuse, lists_on) {
+        (true, _) => Mode::Reuse,
+        (false, true) => Mode::Build,
+        (false, false) => Mode::Plain,
+    };
     let o = work.owned.start;
     let items = rows(plan, particles);
+    if mode == Mode::Build {
+        work.lists.valid = false;
+        work.lists.rows.resize_with(items.len(), Default::default);
+    }
     // The force slice of every item (consecutive, covering the owned range).
     let mut slices = Vec::with_capacity(items.len());
     let mut rest: &mut [[f32; 3]] = &mut work.force;
@@ -210,20 +228,45 @@ fn forces_with<const MONO: bool>(
         o,
         seed,
         r_mono,
+        mode,
     };
-    Ok(items
+    let mut no_lists: Vec<lists::RowList> = Vec::new();
+    let row_lists = match mode {
+        Mode::Plain => {
+            no_lists.resize_with(items.len(), Default::default);
+            &mut no_lists
+        }
+        _ => &mut work.lists.rows,
+    };
+    let stats = items
         .into_par_iter()
         .zip(slices)
-        .map_init(Vec::new, |hits, ((cells, members), out)| {
+        .zip(row_lists.par_iter_mut())
+        .map_init(Vec::new, |hits, (((cells, members), out), list)| {
             #[cfg(target_arch = "x86_64")]
             if avx2 {
                 // SAFETY: the CPU has AVX2. (Same bits as the portable
                 // path: no fused operations, IEEE sqrt and division.)
-                return unsafe { row.run_avx2::<MONO>(hits, cells, members, out) };
+                return unsafe { row.run_avx2::<MONO>(hits, list, cells, members, out) };
             }
-            row.run::<MONO>(hits, cells, members, out)
+            row.run::<MONO>(hits, list, cells, members, out)
         })
-        .reduce(Overlaps::default, Overlaps::merge))
+        .reduce(Overlaps::default, Overlaps::merge);
+    if mode == Mode::Build {
+        work.lists.accept(work.owned.len(), law.scale);
+    }
+    Ok(stats)
+}
+
+/// How a force pass finds the candidates of a particle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// The prefilter (or the exact test), nothing kept.
+    Plain,
+    /// The prefilter with the lists' skin, kept in the lists.
+    Build,
+    /// The lists of an earlier pass.
+    Reuse,
 }
 
 /// What the force kernel of one row of cells reads.
@@ -237,6 +280,7 @@ struct Row<'a> {
     o: usize,
     seed: u64,
     r_mono: f64,
+    mode: Mode,
 }
 
 impl Row<'_> {
@@ -246,19 +290,22 @@ impl Row<'_> {
     unsafe fn run_avx2<const MONO: bool>(
         &self,
         hits: &mut Vec<u32>,
+        list: &mut lists::RowList,
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
     ) -> Overlaps {
-        self.run::<MONO>(hits, cells, members, out)
+        self.run::<MONO>(hits, list, cells, members, out)
     }
 
     /// Forces on the particles of the row `cells` (store range `members`)
-    /// into `out`. `hits`: scratch.
+    /// into `out`. `hits`: scratch; `list`: the row's candidate lists
+    /// (read, or rebuilt, by the pass's mode).
     #[inline(always)]
     fn run<const MONO: bool>(
         &self,
         hits: &mut Vec<u32>,
+        list: &mut lists::RowList,
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
@@ -269,25 +316,73 @@ impl Row<'_> {
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
         let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
+        if self.mode == Mode::Build {
+            list.counts.clear();
+            list.entries.clear();
+        }
+        let mut at = 0; // the next particle's first entry in `list`
         for (k, c) in cells.enumerate() {
-            let runs = near.runs(plan, particles, k);
-            let runs = runs.as_slice();
-            let candidates: usize = runs.iter().map(|&(lo, hi)| hi - lo).sum();
-            if hits.len() < candidates + 8 {
-                hits.resize(candidates + 8, 0);
-            }
             cc[d] = k;
             let folded = near_face(&plan.grid, cc);
+            let runs = match self.mode {
+                Mode::Reuse => None,
+                _ => Some(near.runs(plan, particles, k)),
+            };
+            let room = runs.map_or(0, |r| {
+                r.as_slice().iter().map(|&(lo, hi)| hi - lo).sum::<usize>() + 8
+            });
+            if self.mode == Mode::Plain && hits.len() < room {
+                hits.resize(room, 0);
+            }
             for i in particles.cell(c) {
                 let r0 = if MONO { self.r_mono } else { particles.r(i) }; // requested
                 let mass = || 1.0 / super::fire::mass(r0, law.r_min);
                 let (ri, inv_m) = (r0 * law.scale, if MONO { inv_m_mono } else { mass() });
                 let (e, s) = (self.exact, self.single);
-                let (mut acc, worst, ends, coincident) = if folded {
-                    law.particle::<MONO, true>(e, s, runs, i, pos[i], ri, hits)
-                } else {
-                    law.particle::<MONO, false>(e, s, runs, i, pos[i], ri, hits)
+                macro_rules! find {
+                    ($fold:literal, $widen:expr, $into:expr) => {
+                        law.candidates::<MONO, $fold>(
+                            e,
+                            s,
+                            $widen,
+                            runs.as_ref().expect("runs").as_slice(),
+                            i,
+                            pos[i],
+                            ri,
+                            $into,
+                        )
+                    };
+                }
+                let found: &[u32] = match self.mode {
+                    Mode::Plain => {
+                        let n = if folded {
+                            find!(true, 0.0, hits)
+                        } else {
+                            find!(false, 0.0, hits)
+                        };
+                        &hits[..n]
+                    }
+                    Mode::Build => {
+                        let start = list.entries.len();
+                        list.entries.resize(start + room, 0);
+                        let into = &mut list.entries[start..];
+                        let n = if folded {
+                            find!(true, lists::SKIN, into)
+                        } else {
+                            find!(false, lists::SKIN, into)
+                        };
+                        list.entries.truncate(start + n);
+                        list.counts.push(n.min(u16::MAX as usize) as u16);
+                        &list.entries[start..]
+                    }
+                    Mode::Reuse => {
+                        let n = list.counts[i - members.start] as usize;
+                        at += n;
+                        &list.entries[at - n..at]
+                    }
                 };
+                let (mut acc, worst, ends, coincident) =
+                    law.sum_any::<MONO>(folded, e, found, pos[i], ri);
                 if coincident {
                     acc = law.slow(plan, particles, pos, c, i, self.seed);
                 }
@@ -299,6 +394,10 @@ impl Row<'_> {
                 stats.max_force2 = stats.max_force2.max(t[1]);
                 stats.max_vel2 = stats.max_vel2.max(t[2]);
             }
+        }
+        if self.mode == Mode::Build {
+            list.entries.shrink_to_fit();
+            list.counts.shrink_to_fit();
         }
         stats
     }

@@ -39,6 +39,8 @@ pub(super) struct PairLaw {
     /// is not too many contact distances long ([`f32_slack`]); otherwise
     /// the exact test runs alone.
     pub(super) slack: Option<f64>,
+    /// The CPU has AVX2 (the pair sums take four candidates at a time).
+    pub(super) avx2: bool,
 }
 
 /// Relative slack of the single-precision prefilter's contact distance (at
@@ -56,27 +58,79 @@ pub(super) struct Exact<'a> {
 }
 
 impl PairLaw {
-    /// Force on the particle at `pi` (radius `ri`, store entry `me`) from
-    /// the candidates of `runs`, its largest real overlap (relative), the
-    /// overlapping pairs it is part of, and whether some candidate sits
-    /// exactly on its centre (then the force needs [`PairLaw::slow`]).
-    /// `FOLD`: separations under the minimum image. `hits` is scratch with
-    /// room for every candidate and eight more.
-    ///
-    /// Two passes: a branch-free distance test of every candidate (it
-    /// vectorises), then the force of those within the inflated contact, in
-    /// candidate order (the others would add exact zeros).
+    /// The candidates of `runs` (but `me`) that may lie within the contact
+    /// of the particle at `pi` (radius `ri`) widened by `widen` (relative),
+    /// in order, into `hits`; returns how many. The single-precision
+    /// prefilter where `self.slack` allows it (then a few beyond may pass
+    /// too), else the exact test. `hits` has room for every candidate and
+    /// eight more.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub(super) fn particle<const MONO: bool, const FOLD: bool>(
+    pub(super) fn candidates<const MONO: bool, const FOLD: bool>(
         &self,
         exact: Exact,
         single: &Single,
+        widen: f64,
         runs: &[(usize, usize)],
         me: usize,
         pi: [f64; 3],
         ri: f64,
         hits: &mut [u32],
+    ) -> usize {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(slack) = self.slack {
+            let slack = (1.0 + slack) * (1.0 + widen) - 1.0;
+            // SAFETY: `slack` is set only when the CPU has AVX2; the
+            // columns have eight spare entries, `hits` eight more.
+            return unsafe { self.hits_f32::<MONO, FOLD>(single, slack, runs, me, pi, ri, hits) };
+        }
+        let _ = (single, widen);
+        self.hits_scalar::<MONO, FOLD>(exact, runs, me, pi, ri, hits)
+    }
+
+    /// [`PairLaw::sum`] (folded or not), four candidates at a time where
+    /// the CPU has AVX2.
+    #[inline(always)]
+    pub(super) fn sum_any<const MONO: bool>(
+        &self,
+        folded: bool,
+        exact: Exact,
+        hits: &[u32],
+        pi: [f64; 3],
+        ri: f64,
+    ) -> ([f64; 3], f64, u64, bool) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the CPU has it.
+            return unsafe {
+                if folded {
+                    self.sum_avx2::<MONO, true>(exact, hits, pi, ri)
+                } else {
+                    self.sum_avx2::<MONO, false>(exact, hits, pi, ri)
+                }
+            };
+        }
+        if folded {
+            self.sum::<MONO, true>(exact, hits, pi, ri)
+        } else {
+            self.sum::<MONO, false>(exact, hits, pi, ri)
+        }
+    }
+
+    /// Force on the particle at `pi` (radius `ri`) from the candidates
+    /// `hits` (a superset, in order, of those within the inflated contact,
+    /// without the particle itself), its largest real overlap (relative),
+    /// the overlapping pairs it is part of, and whether some candidate sits
+    /// exactly on its centre (then the force needs [`PairLaw::slow`]).
+    /// `FOLD`: separations under the minimum image. The candidates beyond
+    /// contact add exact zeros, so any superset gives the same bits.
+    #[inline(always)]
+    pub(super) fn sum<const MONO: bool, const FOLD: bool>(
+        &self,
+        exact: Exact,
+        hits: &[u32],
+        pi: [f64; 3],
+        ri: f64,
     ) -> ([f64; 3], f64, u64, bool) {
         let inflate = self.inflate;
         let delta = |q: usize| {
@@ -90,27 +144,12 @@ impl PairLaw {
             d
         };
         let contact_mono = 2.0 * ri * inflate;
-        let count = {
-            #[cfg(target_arch = "x86_64")]
-            if let Some(slack) = self.slack {
-                // SAFETY: `slack` is set only when the CPU has AVX2; the
-                // columns have eight spare entries, `hits` eight more.
-                unsafe { self.hits_f32::<MONO, FOLD>(single, slack, runs, me, pi, ri, hits) }
-            } else {
-                self.hits_scalar::<MONO, FOLD>(exact, runs, me, pi, ri, hits)
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            {
-                let _ = single;
-                self.hits_scalar::<MONO, FOLD>(exact, runs, me, pi, ri, hits)
-            }
-        };
         let mut acc = [0.0f64; 3];
         let mut nearest = f64::INFINITY;
         let mut worst = 0.0f64;
         let mut ends = 0u64;
         let mut zero = false;
-        for &q in &hits[..count] {
+        for &q in hits {
             let q = q as usize;
             let d = delta(q);
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
@@ -121,7 +160,6 @@ impl PairLaw {
                 (ri + rj, (ri + rj) * inflate, rj)
             };
             let dist = d2.sqrt();
-            // (The prefilter may pass a few candidates just beyond contact.)
             let s = if d2 < contact * contact {
                 contact / dist - 1.0
             } else {
@@ -137,6 +175,114 @@ impl PairLaw {
                 worst = worst.max((sum - dist) / ri.min(rj));
             }
             ends += (dist < sum) as u64;
+        }
+        if MONO && nearest < 2.0 * ri {
+            worst = (2.0 * ri - nearest) / ri;
+        }
+        (acc, worst, ends, zero)
+    }
+
+    /// [`PairLaw::sum`] with the separations, distances and pair factors of
+    /// four candidates at a time in AVX2 (the same operations on each, so
+    /// the same bits), and the force summed candidate by candidate in
+    /// order.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn sum_avx2<const MONO: bool, const FOLD: bool>(
+        &self,
+        exact: Exact,
+        hits: &[u32],
+        pi: [f64; 3],
+        ri: f64,
+    ) -> ([f64; 3], f64, u64, bool) {
+        use std::arch::x86_64::*;
+        let p = [0, 1, 2].map(|k| _mm256_set1_pd(pi[k]));
+        let len = [0, 1, 2].map(|k| {
+            _mm256_set1_pd(if self.image.periodic[k] {
+                self.image.len[k]
+            } else {
+                0.0
+            })
+        });
+        let half = [0, 1, 2].map(|k| _mm256_set1_pd(self.image.half[k]));
+        let neg_half = [0, 1, 2].map(|k| _mm256_set1_pd(-self.image.half[k]));
+        let (inflate, one) = (_mm256_set1_pd(self.inflate), _mm256_set1_pd(1.0));
+        let (rif, zero_v) = (_mm256_set1_pd(ri), _mm256_setzero_pd());
+        let contact_mono = _mm256_set1_pd(2.0 * ri * self.inflate);
+        let mut acc = [0.0f64; 3];
+        let mut nearest = f64::INFINITY;
+        let mut worst = 0.0f64;
+        let mut ends = 0u64;
+        let mut zero = false;
+        for group in hits.chunks(4) {
+            let m = group.len();
+            let (mut xs, mut ys, mut zs, mut rs) = ([pi[0]; 4], [pi[1]; 4], [pi[2]; 4], [ri; 4]);
+            for (l, &q) in group.iter().enumerate() {
+                let pq = exact.pos[q as usize];
+                xs[l] = pq[0];
+                ys[l] = pq[1];
+                zs[l] = pq[2];
+                if !MONO {
+                    rs[l] = exact.r[q as usize] * self.scale;
+                }
+            }
+            let cols = [xs, ys, zs];
+            let mut d = [zero_v; 3];
+            for k in 0..3 {
+                let mut dk = _mm256_sub_pd(p[k], _mm256_loadu_pd(cols[k].as_ptr()));
+                if FOLD {
+                    let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dk, half[k]), len[k]);
+                    let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(dk, neg_half[k]), len[k]);
+                    dk = _mm256_add_pd(_mm256_sub_pd(dk, down), up);
+                }
+                d[k] = dk;
+            }
+            let d2 = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
+                _mm256_mul_pd(d[2], d[2]),
+            );
+            let rj = _mm256_loadu_pd(rs.as_ptr());
+            let sum = if MONO {
+                _mm256_add_pd(rif, rif)
+            } else {
+                _mm256_add_pd(rif, rj)
+            };
+            let contact = if MONO {
+                contact_mono
+            } else {
+                _mm256_mul_pd(sum, inflate)
+            };
+            let dist = _mm256_sqrt_pd(d2);
+            let inside = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(contact, contact));
+            let s = _mm256_and_pd(inside, _mm256_sub_pd(_mm256_div_pd(contact, dist), one));
+            let f = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
+            let mut out = [[0.0f64; 4]; 6];
+            for k in 0..3 {
+                _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
+            }
+            _mm256_storeu_pd(out[3].as_mut_ptr(), d2);
+            _mm256_storeu_pd(out[4].as_mut_ptr(), dist);
+            if !MONO {
+                let w = _mm256_div_pd(_mm256_sub_pd(sum, dist), _mm256_min_pd(rif, rj));
+                _mm256_storeu_pd(out[5].as_mut_ptr(), w);
+            }
+            let sums = {
+                let mut t = [0.0f64; 4];
+                _mm256_storeu_pd(t.as_mut_ptr(), sum);
+                t
+            };
+            for l in 0..m {
+                acc[0] += out[0][l];
+                acc[1] += out[1][l];
+                acc[2] += out[2][l];
+                zero |= out[3][l] == 0.0;
+                if MONO {
+                    nearest = nearest.min(out[4][l]);
+                } else {
+                    worst = worst.max(out[5][l]);
+                }
+                ends += (out[4][l] < sums[l]) as u64;
+            }
         }
         if MONO && nearest < 2.0 * ri {
             worst = (2.0 * ri - nearest) / ri;

@@ -20,6 +20,7 @@ fn prefilter_keeps_what_the_exact_test_keeps() {
             image: MinImage::new(&grid),
             origin: grid.lo,
             slack: Some(SLACK),
+            avx2: true,
         };
         let mut st = crate::rng::CellStream::new(3, 4, 5);
         let n = 203;
