@@ -498,7 +498,11 @@ fn run_cli(cli: &Cli, comm: &dyn Comm) -> Result<()> {
     // a thread per core (the bits do not depend on the thread count).
     let ranks_here = comm.ranks_on_node();
     let shared = (ranks_here > 1 && std::env::var_os("RAYON_NUM_THREADS").is_none())
-        .then(|| (rayon::current_num_threads() / ranks_here).max(1));
+        .then(|| {
+            // (Not rayon's count: asking for it would start the global pool.)
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            (cores / ranks_here).max(1)
+        });
     if let Some(n) = cli.threads.or(shared) {
         // The global pool, not `install`: the stages must stay on the thread
         // that talks to the other ranks.

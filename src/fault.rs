@@ -1,7 +1,8 @@
 //! Injected faults, for the tests of failing ranks: with
-//! `PACKGEN_FAIL_AT=RANK:STAGE` in the environment, rank RANK fails when
-//! stage STAGE (`insert`, `delete`, `refill`, `to_target`, `relax`,
-//! `measure and write`) starts. Without the variable nothing happens.
+//! `PACKGEN_FAIL_AT=RANK:STAGE` in the environment, rank RANK (`*`: every
+//! rank) fails when stage STAGE (`insert`, `delete`, `refill`, `to_target`,
+//! `relax`, `measure and write`) starts. Without the variable nothing
+//! happens.
 
 use crate::comm::Comm;
 use crate::error::{Error, Result};
@@ -22,7 +23,9 @@ pub fn at_stage(comm: &dyn Comm, stage: &str) -> Result<()> {
 
 fn matches(spec: &str, rank: usize, stage: &str) -> bool {
     spec.split_once(':')
-        .is_some_and(|(r, s)| r.trim().parse() == Ok(rank) && s.trim() == stage)
+        .is_some_and(|(r, s)| {
+            (r.trim() == "*" || r.trim().parse() == Ok(rank)) && s.trim() == stage
+        })
 }
 
 #[cfg(test)]
@@ -37,5 +40,7 @@ mod tests {
         assert!(!matches("1:delete", 1, "insert"));
         assert!(!matches("delete", 1, "delete"));
         assert!(!matches("x:delete", 1, "delete"));
+        assert!(matches("*:insert", 0, "insert") && matches("*:insert", 3, "insert"));
+        assert!(!matches("*:insert", 3, "delete"));
     }
 }

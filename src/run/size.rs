@@ -129,9 +129,13 @@ pub(super) fn check_size(
 }
 
 /// The memory available to one rank as every rank sees it: the least
-/// `MemAvailable` of any rank (infinite when it cannot be read).
+/// share of its node's `MemAvailable` of any rank (the node's memory
+/// divided among the ranks on it; infinite when it cannot be read).
+/// Collective.
 fn available_per_rank(comm: &dyn Comm) -> f64 {
-    comm.min_f64(available_memory().unwrap_or(f64::INFINITY))
+    // The ranks of one node share its memory.
+    let here = comm.ranks_on_node().max(1) as f64;
+    comm.min_f64(available_memory().unwrap_or(f64::INFINITY) / here)
 }
 
 /// Refuses `need` when it exceeds 90 % of the memory available, naming its

@@ -158,3 +158,36 @@ fn a_rank_killed_with_sigkill_ends_the_job_without_a_file() {
         .collect();
     assert!(left.is_empty(), "left {left:?}");
 }
+
+/// Two ranks on one node share its memory: a relaxing scene that needs 60 %
+/// of the node's available memory on each of 2 ranks (120 % together) is
+/// refused before anything is allocated, exit 2 naming the option. (Every
+/// rank is also told to fail as insertion starts, so that a run the check
+/// let through would stop there instead of allocating.)
+#[test]
+fn ranks_on_one_node_share_its_memory() {
+    let Some(mpirun) = mpirun("the shared-memory check") else {
+        return;
+    };
+    let info = std::fs::read_to_string("/proc/meminfo").unwrap();
+    let kib: f64 = info
+        .lines()
+        .find(|l| l.starts_with("MemAvailable:"))
+        .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .expect("MemAvailable in /proc/meminfo");
+    // Spheres of radius 1 at 0.6: volume per sphere 4.19 / 0.6; 120 bytes
+    // each (relax::bytes_per_sphere, one radius).
+    let spheres = 1.2 * kib * 1024.0 / 120.0;
+    let side = (spheres * 4.18879 / 0.6).cbrt();
+    let dir = tempdir();
+    let mut cmd = mpi_packgen(&mpirun, 2);
+    let side = format!("{side:.1},{side:.1},{side:.1}");
+    cmd.args(["--box", &side, "--radius", "1", "--periodic", "xyz"])
+        .args(["--target-fraction", "0.6", "-q", "-o", "out.h5"])
+        .env("PACKGEN_FAIL_AT", "*:insert");
+    let out = run_or_hang(dir.path(), cmd, "a scene over the node's memory");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--target-fraction") && stderr.contains("per rank"), "{stderr}");
+    assert!(!dir.path().join("out.h5").exists());
+}
