@@ -12,7 +12,8 @@ const AFTER_HELP: &str = "\
 Every option overrides the same key of the scene file (keys are the option names with
 '_' for '-': box, origin, radius, psd, psd_clip, psd_basis, periodic, algorithm,
 insertion_fraction, min_overlaps, overlap_threshold, target_fraction, best_effort, seed,
-output, refill, overlap_tolerance, max_iterations, count, growth_steps). A relative sieve
+output, refill, overlap_tolerance, max_iterations, count, growth_steps, checkpoint_every,
+checkpoint). A relative sieve
 table path (psd = \"table:FILE.csv\") in a scene file is relative to the scene file's
 directory; on the command line, to the working directory.
 Without a scene file packgen runs its embedded default scene (the seed report's):
@@ -28,6 +29,11 @@ code or viewer (see `packgen export --help`).
 
 Run on many ranks with `mpirun -n N packgen SCENE` (add --bind-to none so each rank can
 use several threads). The output is one HDF5 file plus an XDMF sidecar for ParaView.
+
+Checkpoints: `packgen SCENE --checkpoint-every N` writes the relaxation's state to
+OUTPUT.ckpt (atomically, every N iterations); after a kill, `packgen SCENE --resume`
+(same scene, any rank count) continues from it and writes the same bits as an
+uninterrupted run, then removes the checkpoint.
 Exit status: 0 done, 2 bad input, 3 target not reached, 1 other failure.";
 
 /// Generate a random packing of non-overlapping spheres for DEM.
@@ -127,6 +133,21 @@ pub struct Cli {
     pub growth_steps: Option<i64>,
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// Relaxation: write a checkpoint at the first re-bin after every N iterations,
+    /// an integer in [0, 1000000000] (0: none) [default: 0]. A run killed later (a
+    /// scheduler's time limit) continues from it with --resume.
+    #[arg(long, value_name = "N")]
+    pub checkpoint_every: Option<i64>,
+    /// Relaxation: the checkpoint file written by --checkpoint-every and read by
+    /// --resume [default: the output path + .ckpt].
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Continue a relaxation from its checkpoint (--checkpoint) instead of starting
+    /// it: give the same scene and options (-o, --force, -q, --threads,
+    /// --checkpoint-every and the rank count may differ; any other key that differs is
+    /// refused, exit 2). The output is the same bits as an uninterrupted run's.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 impl Cli {
@@ -165,6 +186,8 @@ impl Cli {
             max_iterations: self.max_iterations,
             count: self.count.map(crate::scene::Number::Float),
             growth_steps: self.growth_steps,
+            checkpoint_every: self.checkpoint_every,
+            checkpoint: self.checkpoint.clone(),
         })
     }
 
@@ -173,6 +196,7 @@ impl Cli {
         self.scene_with(RunOptions {
             force: self.force,
             quiet: self.quiet,
+            resume: self.resume,
         })
     }
 
@@ -250,6 +274,7 @@ impl PlanCli {
         self.run.scene_with(RunOptions {
             force: true,
             quiet: true,
+            resume: false,
         })
     }
 }

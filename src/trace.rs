@@ -46,6 +46,8 @@ pub struct RunTrace {
 pub struct StageClock {
     name: String,
     start: Instant,
+    /// Seconds the stage had run before this clock started (a resumed stage).
+    before: f64,
     rows: Vec<TraceRow>,
 }
 
@@ -55,13 +57,39 @@ impl StageClock {
         StageClock {
             name: name.to_string(),
             start: Instant::now(),
+            before: 0.0,
             rows: Vec::new(),
+        }
+    }
+
+    /// Continues a stage that had run for `before` seconds and recorded
+    /// `rows` (a relaxation resumed from its checkpoint).
+    pub fn resumed(trace: StageTrace) -> Self {
+        StageClock {
+            name: trace.name,
+            start: Instant::now(),
+            before: trace.seconds,
+            rows: trace.rows,
+        }
+    }
+
+    /// The rows so far.
+    pub fn rows(&self) -> &[TraceRow] {
+        &self.rows
+    }
+
+    /// The stage so far, as it would be filed now.
+    pub fn snapshot(&self) -> StageTrace {
+        StageTrace {
+            name: self.name.clone(),
+            seconds: self.elapsed(),
+            rows: self.rows.clone(),
         }
     }
 
     /// Seconds since the stage started.
     pub fn elapsed(&self) -> f64 {
-        self.start.elapsed().as_secs_f64()
+        self.before + self.start.elapsed().as_secs_f64()
     }
 
     /// Appends a fully measured row stamped with the current elapsed time.

@@ -13,6 +13,7 @@ fn scene(toml: &str) -> Scene {
         RunOptions {
             force: true,
             quiet: true,
+            ..Default::default()
         },
     )
     .expect("scene resolves")

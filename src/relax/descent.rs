@@ -13,6 +13,7 @@
 //! Every decision (stop, re-bin, stall) is taken on global maxima or exact
 //! integer sums, so every rank takes the same one.
 
+use super::checkpoint::{self, Checkpointing, State};
 use super::fire::Fire;
 use super::forces::{self, Overlaps};
 use super::{migrate, Geometry, Work, PROGRESS_EVERY, ROW_EVERY};
@@ -48,17 +49,31 @@ pub(super) struct Minimiser<'a, P: FnMut(&str)> {
     pub max_overlap: f64,
     /// Iterations run so far, over all descents.
     pub iteration: u64,
-    rebins: u64,
-    moved: u64,
+    pub rebins: u64,
+    /// Owned particles moved by the last step (local).
+    pub moved: u64,
     /// The iterations of the last trace row and progress line (none twice).
-    last_row: Option<u64>,
-    last_said: Option<u64>,
-    clock: &'a mut StageClock,
+    pub last_row: Option<u64>,
+    pub last_said: Option<u64>,
+    pub clock: &'a mut StageClock,
     progress: P,
-    n_global: u64,
+    pub n_global: u64,
     /// Packing fraction at growth factor 1.
     pub fraction: f64,
     seed: u64,
+    /// The growth step running (the schedule's step count in its final
+    /// descent; 0 without a schedule).
+    pub step: u64,
+    checkpoint: Option<&'a Checkpointing>,
+    /// The iteration from which the next re-bin writes a checkpoint.
+    next_checkpoint: u64,
+    /// `PACKGEN_FAIL_AT` is set (see [`crate::fault`]).
+    fault_armed: bool,
+}
+
+/// The first multiple of `every` above `iteration`.
+fn next_multiple(iteration: u64, every: u64) -> u64 {
+    (iteration / every).saturating_add(1).saturating_mul(every)
 }
 
 impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
@@ -97,7 +112,31 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             n_global,
             fraction,
             seed,
+            step: 0,
+            checkpoint: None,
+            next_checkpoint: u64::MAX,
+            fault_armed: std::env::var_os(crate::fault::VARIABLE).is_some(),
         }
+    }
+
+    /// Writes checkpoints as `c` asks from now on.
+    pub fn checkpoint_with(&mut self, c: Option<&'a Checkpointing>) {
+        self.checkpoint = c.filter(|c| c.every > 0);
+        self.next_checkpoint = self
+            .checkpoint
+            .map_or(u64::MAX, |c| next_multiple(self.iteration, c.every));
+    }
+
+    /// Takes up the counters of a checkpoint (right after its re-bin; the
+    /// forces of its centres computed). Call before [`Self::checkpoint_with`].
+    pub fn restore(&mut self, s: &State) {
+        self.iteration = s.iteration;
+        self.rebins = s.rebins;
+        // The sum over the ranks is what the trace uses: rank 0 holds it.
+        self.moved = if self.comm.rank() == 0 { s.moved } else { 0 };
+        self.last_row = s.last_row;
+        self.last_said = s.last_said;
+        self.step = s.position.step;
     }
 
     /// Sets the growth factor (the pair law sees radii `scale * r`) and
@@ -164,17 +203,39 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             if stalled {
                 return Ok(End::Stalled);
             }
-            self.iterate()?;
+            if self.iterate()? {
+                if let Some(c) = self
+                    .checkpoint
+                    .filter(|_| self.iteration >= self.next_checkpoint)
+                {
+                    let clock = std::time::Instant::now();
+                    checkpoint::write(self, c, limit, stall.as_deref())?;
+                    self.next_checkpoint = next_multiple(self.iteration, c.every);
+                    let line = format!(
+                        "relax: checkpoint at iteration {} in {} ({:.2} s)",
+                        self.iteration,
+                        c.path.display(),
+                        clock.elapsed().as_secs_f64()
+                    );
+                    (self.progress)(&line);
+                }
+            }
+            if self.fault_armed {
+                let stage = format!("relax-iteration-{}", self.iteration);
+                crate::fault::at_stage(self.comm, &stage)?;
+            }
         }
     }
 
     /// One iteration: a FIRE step, a re-bin or a halo refresh, the forces.
-    fn iterate(&mut self) -> crate::Result<()> {
+    /// True when it re-binned.
+    fn iterate(&mut self) -> crate::Result<bool> {
         let (plan, comm) = (self.plan, self.comm);
         let (p, w, g) = (&mut *self.particles, &mut self.work, &self.geo);
         self.moved = self.fire.step(plan, comm, p, w, g, &self.stats);
         self.iteration += 1;
-        if comm.max_f64(migrate::max_drift(plan, p, w, g)) > 1.0 {
+        let rebin = comm.max_f64(migrate::max_drift(plan, p, w, g)) > 1.0;
+        if rebin {
             migrate::rebin(plan, comm, p, w)?;
             self.rebins += 1;
         } else {
@@ -182,7 +243,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         }
         self.stats = forces::forces(plan, p, w, g, self.seed);
         self.max_overlap = comm.max_f64(self.stats.max_overlap);
-        Ok(())
+        Ok(rebin)
     }
 
     /// A progress line (the same text on every rank).
@@ -228,11 +289,11 @@ const STALL_WINDOW: u64 = 20_000;
 /// Watches for progress: the largest overlap or the number of overlapping
 /// pairs falling by a tenth. A packing jammed above the density these
 /// spheres can reach keeps both on a plateau for ever.
-#[derive(Debug)]
+#[derive(Debug, Clone, Copy)]
 pub(super) struct Stall {
-    best_overlap: f64,
-    best_pairs: u64,
-    since: u64,
+    pub best_overlap: f64,
+    pub best_pairs: u64,
+    pub since: u64,
 }
 
 impl Default for Stall {

@@ -49,15 +49,15 @@ pub(super) fn mass(r: f64, r_min: f64) -> f64 {
 pub(super) struct Fire {
     /// Current time step.
     pub dt: f64,
-    alpha: f64,
+    pub alpha: f64,
     /// Consecutive steps with positive power.
-    n_positive: u64,
+    pub n_positive: u64,
     /// Steps taken.
-    steps: u64,
+    pub steps: u64,
     /// Bits per particle term in the fixed-point sums.
-    one: f64,
+    pub one: f64,
     /// Smallest radius (masses are relative to it).
-    r_min: f64,
+    pub r_min: f64,
 }
 
 /// Global mass-weighted sums of one step.

@@ -43,6 +43,7 @@
 //! without any overlap. That packing's fraction is the one reported as
 //! jammed, and the one `--best-effort` writes.
 
+use super::checkpoint::Position;
 use super::descent::{End, Minimiser, Stall};
 use super::RelaxParams;
 
@@ -137,27 +138,30 @@ impl Schedule {
     }
 }
 
-/// Runs the schedule on `m`, then the tight descent at factor 1. Returns
-/// how the last descent ended.
+/// Runs the schedule on `m`, then the tight descent at factor 1, from the
+/// start or (`at`) from a checkpoint's place in it. Returns how the last
+/// descent ended.
 pub(super) fn grow<P: FnMut(&str)>(
     m: &mut Minimiser<'_, P>,
     schedule: &Schedule,
     params: &RelaxParams,
+    at: Option<Position>,
 ) -> crate::Result<End> {
     let limit = params.max_iterations;
-    for k in 0..schedule.steps {
+    let first = at.map_or(0, |a| a.step);
+    for k in first..schedule.steps {
         m.set_scale(schedule.factor(k));
+        m.step = k;
         let budget = if k == 0 {
             START_ITERATIONS
         } else {
             STEP_ITERATIONS
         };
-        let end = m.descend(
-            LOOSE_TOLERANCE,
-            (m.iteration + budget).min(limit),
-            None,
-            false,
-        )?;
+        let step_limit = match at {
+            Some(a) if a.step == k => a.limit,
+            _ => (m.iteration + budget).min(limit),
+        };
+        let end = m.descend(LOOSE_TOLERANCE, step_limit, None, false)?;
         // The requested spheres fit: the contraction is over.
         if overlap_free_scale(m.geo.scale, m.max_overlap) >= 1.0 {
             break;
@@ -167,7 +171,12 @@ pub(super) fn grow<P: FnMut(&str)>(
         }
     }
     m.set_scale(1.0);
-    m.descend(params.tolerance, limit, Some(&mut Stall::default()), true)
+    m.step = schedule.steps;
+    let mut stall = match at {
+        Some(a) if a.step == schedule.steps => a.stall.unwrap_or_default(),
+        _ => Stall::default(),
+    };
+    m.descend(params.tolerance, limit, Some(&mut stall), true)
 }
 
 /// The largest factor at which spheres scaled from the current grown ones

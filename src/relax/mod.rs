@@ -21,6 +21,8 @@
 //!   the stall rule);
 //! * [`growth`]: the growth schedule to random close packing (radii seen
 //!   as `s r`, `s` falling from above 1 to 1 in steps);
+//! * [`checkpoint`]: the state written at a re-bin every N iterations, and
+//!   read back to resume a killed run on any number of ranks;
 //! * [`migrate`]: re-binning into cells sorted by (cell, id), migration of
 //!   particles to the neighbour rank owning their new plane, halo rebuild.
 //!
@@ -41,6 +43,7 @@
 //! a relaxing run is built with a cell edge of
 //! `max_diameter * (1 + RELAX_SKIN)`).
 
+pub mod checkpoint;
 mod descent;
 mod fire;
 mod forces;
@@ -298,16 +301,23 @@ pub fn relax(
     clock: &mut StageClock,
     progress: impl FnMut(&str),
 ) -> crate::Result<RelaxOutcome> {
+    relax_with(plan, comm, particles, params, clock, progress, None)
+}
+
+/// [`relax`], writing checkpoints as `checkpoint` asks.
+pub fn relax_with(
+    plan: &Plan,
+    comm: &dyn Comm,
+    particles: &mut Particles,
+    params: &RelaxParams,
+    clock: &mut StageClock,
+    progress: impl FnMut(&str),
+    checkpoint: Option<&checkpoint::Checkpointing>,
+) -> crate::Result<RelaxOutcome> {
     let owned = particles.owned(plan);
     let n_global = comm.sum_u64(owned.len() as u64);
-    let (packing_fraction, r_min, r_max) = {
-        let (_, phi) = crate::measure::measure_fraction(plan, particles, comm, |_| true);
-        let (lo, hi) = owned.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), i| {
-            let r = particles.r(i);
-            (lo.min(r), hi.max(r))
-        });
-        (phi, comm.min_f64(lo), comm.max_f64(hi))
-    };
+    let packing_fraction = crate::measure::measure_fraction(plan, particles, comm, |_| true).1;
+    let (r_min, r_max) = radius_range(plan, comm, particles);
     if n_global == 0 {
         clock.row(0, packing_fraction, 0, 0.0, 0);
         return Ok(RelaxOutcome {
@@ -338,10 +348,87 @@ pub fn relax(
     let mut m = descent::Minimiser::new(
         plan, comm, particles, work, geo, fire, clock, progress, figures,
     );
+    m.checkpoint_with(checkpoint);
+    drive(m, schedule, params, None)
+}
+
+/// Continues the relaxation `resumed` from its checkpoint ([`checkpoint::read`]):
+/// the store is re-binned on this run's ranks and the run goes on where
+/// the checkpoint was taken, to the same bits as if it had never stopped.
+/// `particles` receives the store; `clock` should hold the trace so far.
+#[allow(clippy::too_many_arguments)]
+pub fn resume(
+    plan: &Plan,
+    comm: &dyn Comm,
+    particles: &mut Particles,
+    resumed: checkpoint::Resumed,
+    params: &RelaxParams,
+    clock: &mut StageClock,
+    progress: impl FnMut(&str),
+    checkpoint: Option<&checkpoint::Checkpointing>,
+) -> crate::Result<RelaxOutcome> {
+    let checkpoint::Resumed {
+        particles: store,
+        velocity,
+        state,
+        ..
+    } = resumed;
+    *particles = store;
+    let (r_min, r_max) = radius_range(plan, comm, particles);
+    let schedule = growth::Schedule::new(params.growth_steps, state.fraction);
+    let mut geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
+    geo.scale = state.scale;
+    large_blocks_mapped();
+    let mut work = Work {
+        pos: Vec::new(),
+        owned: particles.owned(plan),
+        vel: velocity,
+        force: Vec::new(),
+    };
+    // The checkpoint's store is canonical: this re-bin only builds the
+    // halos (and moves nothing).
+    migrate::rebin(plan, comm, particles, &mut work)?;
+    let figures = (state.n_global, state.fraction, params.seed);
+    let mut m = descent::Minimiser::new(
+        plan,
+        comm,
+        particles,
+        work,
+        geo,
+        state.fire.clone(),
+        clock,
+        progress,
+        figures,
+    );
+    m.restore(&state);
+    m.checkpoint_with(checkpoint);
+    drive(m, schedule, params, Some(state.position))
+}
+
+/// The smallest and largest radius of the owned spheres (global).
+fn radius_range(plan: &Plan, comm: &dyn Comm, particles: &Particles) -> (f64, f64) {
+    let (lo, hi) = particles
+        .owned(plan)
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), i| {
+            let r = particles.r(i);
+            (lo.min(r), hi.max(r))
+        });
+    (comm.min_f64(lo), comm.max_f64(hi))
+}
+
+/// Runs the descents (the schedule, or one) from the start or from a
+/// checkpoint's position, and ends the relaxation.
+fn drive<P: FnMut(&str)>(
+    mut m: descent::Minimiser<'_, P>,
+    schedule: Option<growth::Schedule>,
+    params: &RelaxParams,
+    at: Option<checkpoint::Position>,
+) -> crate::Result<RelaxOutcome> {
+    let packing_fraction = m.fraction;
     let (end, growth_steps) = match schedule {
-        Some(schedule) => (growth::grow(&mut m, &schedule, params)?, schedule.steps),
+        Some(schedule) => (growth::grow(&mut m, &schedule, params, at)?, schedule.steps),
         None => {
-            let mut stall = descent::Stall::default();
+            let mut stall = at.and_then(|a| a.stall).unwrap_or_default();
             let limit = params.max_iterations;
             (
                 m.descend(params.tolerance, limit, Some(&mut stall), true)?,

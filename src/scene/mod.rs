@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 mod record;
+pub use record::{differing_key, Difference};
 #[cfg(test)]
 mod tests;
 
@@ -149,6 +150,10 @@ pub struct SceneInput {
     /// About this many spheres: sizes the box (`box` gives its proportions).
     pub count: Option<Number>,
     pub growth_steps: Option<i64>,
+    /// Relaxation: a checkpoint every N iterations (0: none).
+    pub checkpoint_every: Option<i64>,
+    /// Relaxation: the checkpoint file (default: the output + `.ckpt`).
+    pub checkpoint: Option<PathBuf>,
 }
 
 macro_rules! overlay {
@@ -233,7 +238,9 @@ impl SceneInput {
             overlap_tolerance,
             max_iterations,
             count,
-            growth_steps
+            growth_steps,
+            checkpoint_every,
+            checkpoint
         )
     }
 }
@@ -245,6 +252,9 @@ pub struct RunOptions {
     pub force: bool,
     /// No progress or summary.
     pub quiet: bool,
+    /// Continue the relaxation from the scene's checkpoint
+    /// (`--resume`, see `crate::relax::checkpoint`).
+    pub resume: bool,
 }
 
 /// A validated scene.
@@ -276,6 +286,11 @@ pub struct Scene {
     /// Relaxation: growth steps to the final radii (0: none; by default
     /// chosen from the target).
     pub growth_steps: u64,
+    /// Relaxation: a checkpoint at the first re-bin after every this many
+    /// iterations (0: none).
+    pub checkpoint_every: u64,
+    /// Relaxation: where the checkpoint is written and resumed from.
+    pub checkpoint: PathBuf,
     pub options: RunOptions,
 }
 
@@ -577,6 +592,24 @@ impl Scene {
         };
         let output = input.output.unwrap_or_else(|| PathBuf::from("packing.h5"));
         check_output(&output, options.force)?;
+        let checkpoint_every = match input.checkpoint_every {
+            None => 0,
+            Some(k) if (0..=MAX_CHECKPOINT_EVERY as i64).contains(&k) => k as u64,
+            Some(k) => {
+                return Err(Error::invalid(
+                    "checkpoint interval (--checkpoint-every)",
+                    format!(
+                        "must be an integer in [0, {MAX_CHECKPOINT_EVERY}] (iterations; 0: no checkpoints), got {k}"
+                    ),
+                ))
+            }
+        };
+        let checkpoint = input.checkpoint.unwrap_or_else(|| {
+            let mut name = output.as_os_str().to_owned();
+            name.push(".ckpt");
+            PathBuf::from(name)
+        });
+        check_checkpoint(&checkpoint, &output, checkpoint_every > 0 || options.resume)?;
         Ok(Scene {
             origin,
             box_len,
@@ -596,9 +629,49 @@ impl Scene {
             max_iterations,
             count,
             growth_steps,
+            checkpoint_every,
+            checkpoint,
             options,
         })
     }
+}
+
+/// Largest `--checkpoint-every`.
+pub const MAX_CHECKPOINT_EVERY: u64 = 1_000_000_000;
+
+/// A checkpoint that will be written or read must not be the output (or
+/// its sidecar) and must go to an existing directory.
+fn check_checkpoint(path: &Path, output: &Path, used: bool) -> Result<()> {
+    if !used {
+        return Ok(());
+    }
+    let field = "checkpoint (--checkpoint)";
+    if path.file_name().is_none() || path.is_dir() {
+        return Err(Error::invalid(
+            field,
+            format!("{} is not a file name", path.display()),
+        ));
+    }
+    if path == output || path == crate::write::sidecar_path(output) {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "{} is the output (or its sidecar); name another file",
+                path.display()
+            ),
+        ));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(Error::invalid(
+            field,
+            format!("the directory {} does not exist", dir.display()),
+        ));
+    }
+    Ok(())
 }
 
 /// The output must go to an existing directory and, without `force`, must

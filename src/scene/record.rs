@@ -61,6 +61,7 @@ impl Scene {
             overlap_tolerance: relax.then_some(self.overlap_tolerance),
             max_iterations: relax.then_some(self.max_iterations),
             growth_steps: relax.then_some(self.growth_steps),
+            checkpoint_every: (self.checkpoint_every > 0).then_some(self.checkpoint_every),
             best_effort: self.best_effort,
             seed,
             output: self.output.display().to_string(),
@@ -99,8 +100,81 @@ struct SceneRecord {
     max_iterations: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     growth_steps: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    checkpoint_every: Option<u64>,
     best_effort: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     seed: Option<i64>,
     output: String,
+}
+
+/// Keys of a recorded scene that a resumed run may change: where the output
+/// goes and how often it checkpoints do not change the packing.
+const RESUMABLE_KEYS: [&str; 2] = ["output", "checkpoint_every"];
+
+/// A key whose value differs between two recorded scenes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Difference {
+    /// The scene key (`seed`, `box`, ...).
+    pub key: String,
+    /// Its value in the first scene (the checkpoint's), as TOML.
+    pub then: String,
+    /// Its value in the second (this run's).
+    pub now: String,
+}
+
+impl Difference {
+    /// The key as errors name a field: `seed (--seed)`.
+    pub fn field(&self) -> String {
+        format!("{} (--{})", self.key, self.key.replace('_', "-"))
+    }
+}
+
+/// The first key (in the order of the first scene, then the second's new
+/// ones) whose value differs between two scenes recorded by
+/// [`Scene::to_toml`], ignoring the output path and the checkpoint interval;
+/// None when they agree. The comment lines (a `--count`, a sieve table's
+/// rows, a seed TOML cannot hold) count as the key they describe.
+pub fn differing_key(then: &str, now: &str) -> Option<Difference> {
+    let parse = |text: &str| -> toml::Table { toml::from_str(text).unwrap_or_default() };
+    let comments = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.starts_with('#'))
+            .map(str::to_string)
+            .collect()
+    };
+    let (a, b) = (parse(then), parse(now));
+    let show = |v: Option<&toml::Value>| v.map_or("(not set)".into(), |v| v.to_string());
+    let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
+    for key in keys {
+        if RESUMABLE_KEYS.contains(&key.as_str()) {
+            continue;
+        }
+        let (x, y) = (a.get(key), b.get(key));
+        if x != y {
+            return Some(Difference {
+                key: key.clone(),
+                then: show(x),
+                now: show(y),
+            });
+        }
+    }
+    let (x, y) = (comments(then), comments(now));
+    if x != y {
+        let line = x
+            .iter()
+            .chain(&y)
+            .find(|l| !(x.contains(l) && y.contains(l)));
+        let line = line.map_or("", String::as_str);
+        let key = ["count", "seed", "sieve table"]
+            .into_iter()
+            .find(|k| line.contains(k))
+            .map_or("scene", |k| if k == "sieve table" { "psd" } else { k });
+        return Some(Difference {
+            key: key.into(),
+            then: format!("{:?}", x.join(" ")),
+            now: format!("{:?}", y.join(" ")),
+        });
+    }
+    None
 }

@@ -43,6 +43,7 @@
 //! the others wait in the next collective call. In practice HDF5 failures
 //! (missing directory, full disk, bad attribute) hit all ranks alike.
 
+mod checkpoint;
 mod read;
 mod signals;
 mod transfer;
@@ -55,6 +56,9 @@ use hdf5::dataset::FillTime;
 use hdf5::types::VarLenUnicode;
 use hdf5::{Dataset, File, Group, H5Type, Location};
 
+pub use checkpoint::{
+    read_checkpoint, write_checkpoint, CheckpointData, CheckpointRecord, CheckpointRows,
+};
 pub(crate) use read::triple as read_triple;
 pub use read::{read_packing, PackingFile};
 pub use xdmf::sidecar_path;

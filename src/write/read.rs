@@ -141,7 +141,7 @@ fn string(loc: &Location, name: &str) -> std::result::Result<String, String> {
 type StageRows = (String, Vec<[f64; 6]>);
 
 /// `/diagnostics/*`, in the order of the group's `stages` attribute.
-fn diagnostics(file: &File) -> std::result::Result<Vec<StageRows>, String> {
+pub(super) fn diagnostics(file: &File) -> std::result::Result<Vec<StageRows>, String> {
     let group = file
         .group("diagnostics")
         .map_err(|e| format!("/diagnostics: {e}"))?;

@@ -1,0 +1,347 @@
+//! Checkpoints of a relaxation, and the state a resumed one starts from.
+//!
+//! A checkpoint is taken right after a re-bin ([`super::migrate::rebin`]),
+//! at the first one after every `--checkpoint-every` iterations: the store
+//! is canonical then (every particle in the cell its centre lies in, sorted
+//! by (cell, id), halos fresh), so the file is the same whatever the rank
+//! count, and so is the store a later run rebuilds from it. Besides the
+//! particles (ids, centres, radii when they vary, f32 velocities) it holds
+//! every scalar that steers the rest of the run, bit for bit: the FIRE
+//! state, the iteration and re-bin counts, the moved count of the last
+//! step, the trace and progress bookkeeping, the stall detector, the growth
+//! step, its iteration limit and the growth factor; and the resolved scene,
+//! so that a resume with another scene is refused naming the key. The
+//! forces are not saved: they are a function of the centres, the binning
+//! and the growth factor, and are recomputed.
+//!
+//! The file format and the collective, atomic write are `crate::write`'s
+//! ([`crate::write::write_checkpoint`]); this module knows what the values
+//! mean.
+
+use super::descent::{Minimiser, Stall};
+use super::fire::Fire;
+use crate::comm::Comm;
+use crate::error::{Error, Result};
+use crate::particles::{Particles, Radii};
+use crate::plan::Plan;
+use crate::trace::{RunTrace, StageTrace};
+use crate::write::{self, CheckpointRecord, CheckpointRows};
+use std::path::PathBuf;
+
+/// What a run checkpoints, and where (identical on every rank).
+#[derive(Debug, Clone)]
+pub struct Checkpointing {
+    /// A checkpoint at the first re-bin after every this many iterations.
+    pub every: u64,
+    pub path: PathBuf,
+    /// The resolved scene (`Scene::to_toml`).
+    pub scene: String,
+    /// The stages before relaxation (insert, to_target).
+    pub prior: RunTrace,
+    /// Candidates inserted (for the summary).
+    pub candidates: u64,
+}
+
+/// Where in the schedule a resumed relaxation continues.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Position {
+    /// The growth step (the schedule's step count: the final descent).
+    pub step: u64,
+    /// The iteration limit of that step's descent.
+    pub limit: u64,
+    /// The stall detector of a descent that has one.
+    pub stall: Option<Stall>,
+}
+
+/// The scalars of a checkpoint.
+#[derive(Debug, Clone)]
+pub(super) struct State {
+    pub fire: Fire,
+    pub iteration: u64,
+    pub rebins: u64,
+    /// Particles moved in the last step, summed over the ranks.
+    pub moved: u64,
+    pub last_row: Option<u64>,
+    pub last_said: Option<u64>,
+    pub position: Position,
+    pub scale: f64,
+    /// Packing fraction at growth factor 1.
+    pub fraction: f64,
+    pub n_global: u64,
+}
+
+/// A relaxation read back from its checkpoint, for this rank's planes.
+pub struct Resumed {
+    /// The store of this rank's planes (owned cells only, no halo yet).
+    pub particles: Particles,
+    pub(super) velocity: Vec<[f32; 3]>,
+    pub(super) state: State,
+    /// The stages before relaxation.
+    pub prior: RunTrace,
+    /// The relaxation's trace up to the checkpoint.
+    pub relax: StageTrace,
+    /// Candidates inserted.
+    pub candidates: u64,
+    /// Spheres in all.
+    pub n_global: u64,
+    /// The iteration the checkpoint was taken at.
+    pub iteration: u64,
+}
+
+/// The names of the state values, in the order [`encode`] gives them.
+const KEYS: [&str; 21] = [
+    "fire_dt",
+    "fire_alpha",
+    "fire_n_positive",
+    "fire_steps",
+    "fire_one",
+    "fire_r_min",
+    "iteration",
+    "rebins",
+    "moved",
+    "last_row",
+    "last_said",
+    "step",
+    "step_limit",
+    "stall",
+    "stall_best_overlap",
+    "stall_best_pairs",
+    "stall_since",
+    "scale",
+    "fraction",
+    "n_global",
+    "candidates",
+];
+
+/// `None` as a state value.
+const NONE: u64 = u64::MAX;
+
+fn encode(s: &State, candidates: u64) -> Vec<(String, u64)> {
+    let f = &s.fire;
+    let stall = s.position.stall;
+    let values = [
+        f.dt.to_bits(),
+        f.alpha.to_bits(),
+        f.n_positive,
+        f.steps,
+        f.one.to_bits(),
+        f.r_min.to_bits(),
+        s.iteration,
+        s.rebins,
+        s.moved,
+        s.last_row.unwrap_or(NONE),
+        s.last_said.unwrap_or(NONE),
+        s.position.step,
+        s.position.limit,
+        stall.is_some() as u64,
+        stall.map_or(0, |t| t.best_overlap.to_bits()),
+        stall.map_or(0, |t| t.best_pairs),
+        stall.map_or(0, |t| t.since),
+        s.scale.to_bits(),
+        s.fraction.to_bits(),
+        s.n_global,
+        candidates,
+    ];
+    KEYS.iter().map(|k| k.to_string()).zip(values).collect()
+}
+
+fn decode(v: &[u64]) -> (State, u64) {
+    let opt = |x: u64| (x != NONE).then_some(x);
+    let f = f64::from_bits;
+    let state = State {
+        fire: Fire {
+            dt: f(v[0]),
+            alpha: f(v[1]),
+            n_positive: v[2],
+            steps: v[3],
+            one: f(v[4]),
+            r_min: f(v[5]),
+        },
+        iteration: v[6],
+        rebins: v[7],
+        moved: v[8],
+        last_row: opt(v[9]),
+        last_said: opt(v[10]),
+        position: Position {
+            step: v[11],
+            limit: v[12],
+            stall: (v[13] != 0).then_some(Stall {
+                best_overlap: f(v[14]),
+                best_pairs: v[15],
+                since: v[16],
+            }),
+        },
+        scale: f(v[17]),
+        fraction: f(v[18]),
+        n_global: v[19],
+    };
+    (state, v[20])
+}
+
+/// Writes the checkpoint of `m` (right after a re-bin) in the descent of
+/// iteration limit `limit` with stall detector `stall`. Collective.
+pub(super) fn write<P: FnMut(&str)>(
+    m: &Minimiser<'_, P>,
+    c: &Checkpointing,
+    limit: u64,
+    stall: Option<&Stall>,
+) -> Result<()> {
+    let (plan, p, owned) = (m.plan, &*m.particles, m.work.owned.clone());
+    let pc = plan.grid.plane_cells();
+    let first = plan.owned_cells().start;
+    let plane_counts: Vec<u64> = (0..plan.owned_planes())
+        .map(|k| p.cells(first + k * pc..first + (k + 1) * pc).len() as u64)
+        .collect();
+    let radius = match &p.radius {
+        Radii::PerParticle(v) => Some(&v[owned.clone()]),
+        Radii::Uniform(_) => None,
+    };
+    let rows = CheckpointRows {
+        position: &m.work.pos[owned.clone()],
+        id: &p.id[owned],
+        radius,
+        velocity: &m.work.vel,
+        plane_counts: &plane_counts,
+        first_plane: plan.first_plane,
+        planes: plan.grid.planes(),
+    };
+    let state = State {
+        fire: m.fire.clone(),
+        iteration: m.iteration,
+        rebins: m.rebins,
+        moved: m.comm.sum_u64(m.moved),
+        last_row: m.last_row,
+        last_said: m.last_said,
+        position: Position {
+            step: m.step,
+            limit,
+            stall: stall.copied(),
+        },
+        scale: m.geo.scale,
+        fraction: m.fraction,
+        n_global: m.n_global,
+    };
+    let mut trace = c.prior.clone();
+    trace.stages.push(m.clock.snapshot());
+    let record = CheckpointRecord {
+        scene: c.scene.clone(),
+        packgen_version: env!("CARGO_PKG_VERSION").to_string(),
+        state: encode(&state, c.candidates),
+        trace,
+    };
+    write::write_checkpoint(&c.path, m.comm, &rows, &record)
+}
+
+/// Reads the checkpoint at `path` for this rank's planes of `plan`, after
+/// checking that it was written for `scene` (the resolved scene's TOML) by
+/// this version. Every rank gets the same `Ok` or `Err`. Collective.
+pub fn read(
+    plan: &Plan,
+    comm: &dyn Comm,
+    path: &std::path::Path,
+    scene: &str,
+    uniform_radius: Option<f64>,
+) -> Result<Resumed> {
+    let local = read_local(plan, path, scene, uniform_radius);
+    if comm.any(local.is_err()) {
+        return Err(local.err().unwrap_or_else(|| Error::Input {
+            path: path.to_path_buf(),
+            message: "not a usable packgen checkpoint (on another rank)".into(),
+        }));
+    }
+    let resumed = local?;
+    let n = comm.sum_u64(resumed.particles.len() as u64);
+    if n != resumed.n_global {
+        return Err(Error::Input {
+            path: path.to_path_buf(),
+            message: format!(
+                "not a usable packgen checkpoint: it holds {n} spheres, its state says {}",
+                resumed.n_global
+            ),
+        });
+    }
+    Ok(resumed)
+}
+
+fn read_local(
+    plan: &Plan,
+    path: &std::path::Path,
+    scene: &str,
+    uniform_radius: Option<f64>,
+) -> Result<Resumed> {
+    let bad = |message: String| Error::Input {
+        path: path.to_path_buf(),
+        message,
+    };
+    if !path.is_file() {
+        return Err(bad(
+            "no checkpoint here (write one with --checkpoint-every N, or name it with --checkpoint FILE)".into(),
+        ));
+    }
+    let planes = plan.first_plane..plan.end_plane;
+    let (record, data) = write::read_checkpoint(path, &KEYS, planes, plan.grid.planes())?;
+    let version = env!("CARGO_PKG_VERSION");
+    if record.packgen_version != version {
+        return Err(bad(format!(
+            "written by packgen {}, this is packgen {version}: start the run again",
+            record.packgen_version
+        )));
+    }
+    if let Some(d) = crate::scene::differing_key(&record.scene, scene) {
+        return Err(Error::invalid(
+            d.field(),
+            format!(
+                "{} differs from the checkpoint's {} ({}): resume with the scene the checkpoint was written for, or start again",
+                d.now, d.then, path.display()
+            ),
+        ));
+    }
+    let values: Vec<u64> = record.state.iter().map(|(_, v)| *v).collect();
+    let (state, candidates) = decode(&values);
+    let mut trace = record.trace;
+    let relax = match trace.stages.pop() {
+        Some(s) if s.name == "relax" => s,
+        _ => return Err(bad("not a usable packgen checkpoint: no relax trace".into())),
+    };
+    let n = data.position.len();
+    if data.id.len() != n || data.velocity.len() != n {
+        return Err(bad(
+            "not a usable packgen checkpoint: columns of different lengths".into(),
+        ));
+    }
+    let radius = match (uniform_radius, data.radius.len()) {
+        (Some(r), 0) => Radii::Uniform(r),
+        (None, k) if k == n => Radii::PerParticle(data.radius),
+        _ => return Err(bad("not a usable packgen checkpoint: its radius column does not match the scene's size distribution".into())),
+    };
+    // The rows are canonical: each in an owned cell, cells in order.
+    let cells = plan.local_cells();
+    let mut cell_start = vec![0u32; cells + 1];
+    let mut last = plan.owned_cells().start;
+    for p in &data.position {
+        let c = plan
+            .local_of_coords(plan.grid.coords_of(p))
+            .filter(|c| plan.owned_cells().contains(c) && *c >= last)
+            .ok_or_else(|| bad("not a usable packgen checkpoint: its centres are not in the order of their cells".into()))?;
+        cell_start[c + 1] += 1;
+        last = c;
+    }
+    for c in 0..cells {
+        cell_start[c + 1] += cell_start[c];
+    }
+    Ok(Resumed {
+        particles: Particles {
+            position: data.position,
+            radius,
+            id: data.id,
+            cell_start,
+        },
+        velocity: data.velocity,
+        n_global: state.n_global,
+        iteration: state.iteration,
+        state,
+        prior: trace,
+        relax,
+        candidates,
+    })
+}
