@@ -15,6 +15,7 @@ mod growth;
 mod paraview;
 mod plan;
 mod ranks;
+mod resume;
 mod sieve;
 mod signals;
 mod slurm;
