@@ -345,3 +345,49 @@ fn read_local(
         candidates,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every value survives the trip through the named `u64`s, bit for bit.
+    #[test]
+    fn state_round_trips_exactly() {
+        let mut fire = Fire::new(12_345, 0.37);
+        fire.dt = 0.123_456_789_012_345_67;
+        fire.alpha = 1.0 / 3.0;
+        fire.n_positive = 17;
+        fire.steps = 9_999;
+        for stall in [
+            None,
+            Some(Stall {
+                best_overlap: 2.5e-3,
+                best_pairs: 41,
+                since: 700,
+            }),
+        ] {
+            let s = State {
+                fire: fire.clone(),
+                iteration: 812,
+                rebins: 33,
+                moved: 290,
+                last_row: Some(800),
+                last_said: None,
+                position: Position {
+                    step: 7,
+                    limit: 850,
+                    stall,
+                },
+                scale: 1.0 + 1e-15,
+                fraction: 0.64,
+                n_global: 12_345,
+            };
+            let encoded = encode(&s, 999);
+            assert_eq!(encoded.len(), KEYS.len());
+            let values: Vec<u64> = encoded.iter().map(|(_, v)| *v).collect();
+            let (back, candidates) = decode(&values);
+            assert_eq!(candidates, 999);
+            assert_eq!(format!("{back:?}"), format!("{s:?}"));
+        }
+    }
+}

@@ -1,6 +1,8 @@
 //! The pipeline driver: plan, insert, delete, (reduce to target), measure,
 //! write — running only the stages the scene needs — and the summary a user
-//! reads at the end. Progress and summary come from rank 0 alone.
+//! reads at the end. Progress and summary come from rank 0 alone. The
+//! relaxation pipeline, with its checkpoints and `--resume`, is in
+//! `relaxation.rs`; the size checks before allocating in `size.rs`.
 
 use crate::candidates::{self, Candidates};
 use crate::comm::Comm;
@@ -8,17 +10,18 @@ use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
 use crate::error::{Error, Result};
 use crate::ghost;
 use crate::grid::CellGrid;
-use crate::insert::{self, InsertParams};
+use crate::insert::InsertParams;
 use crate::measure::{self, Stats};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
 use crate::refill;
-use crate::relax;
 use crate::scene::{Algorithm, Scene};
 use crate::trace::{RunTrace, StageClock};
 use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
 
+mod relaxation;
 mod size;
+use relaxation::{resume_relaxation, run_relaxation};
 pub use size::*;
 
 /// What a finished run reports.
@@ -229,184 +232,6 @@ fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) ->
         target_reached,
         progress,
     )
-}
-
-/// insert (as many spheres as the target needs) -> random deletion to just
-/// above the target -> relax until the overlaps are below the tolerance.
-fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
-    let target = scene
-        .target_fraction
-        .expect("relaxation has a target (checked by the scene)");
-    let mut trace = RunTrace::default();
-    let (expected, fraction) = relax_draw(scene, target);
-    check_relax_size(scene, expected * fraction / target, comm)?;
-    let cell_diameter = relax_cell_diameter(scene);
-    let (plan, mut particles, candidates) = plan_and_insert(
-        scene,
-        comm,
-        progress,
-        cell_diameter,
-        fraction,
-        relax::bytes_per_sphere(scene.sizes.is_mono()),
-        &mut trace,
-        |plan, params| Ok(insert::insert(plan, params)),
-    )?;
-    reduce_to_target(
-        scene,
-        target,
-        to_target::Side::AtLeast,
-        &plan,
-        &mut particles,
-        comm,
-        &mut trace,
-        progress,
-    )?;
-
-    progress.stage("relax");
-    crate::fault::at_stage(comm, "relax")?;
-    let mut clock = StageClock::start("relax");
-    let checkpointing = checkpointing(scene, &trace, candidates);
-    let outcome = relax::relax_with(
-        &plan,
-        comm,
-        &mut particles,
-        &relax_params(scene),
-        &mut clock,
-        |line| progress.say(|| line.to_string()),
-        checkpointing.as_ref(),
-    )?;
-    end_relaxation(
-        scene,
-        &plan,
-        particles,
-        comm,
-        (trace, clock),
-        outcome,
-        candidates,
-        progress,
-    )
-}
-
-/// The relaxation's parameters in `scene`.
-fn relax_params(scene: &Scene) -> relax::RelaxParams {
-    relax::RelaxParams {
-        tolerance: scene.overlap_tolerance,
-        max_iterations: scene.max_iterations,
-        seed: scene.seed,
-        growth_steps: scene.growth_steps,
-    }
-}
-
-/// What a relaxation of `scene` checkpoints (None: no checkpoints), after
-/// the stages in `trace`.
-fn checkpointing(
-    scene: &Scene,
-    trace: &RunTrace,
-    candidates: u64,
-) -> Option<relax::checkpoint::Checkpointing> {
-    (scene.checkpoint_every > 0).then(|| relax::checkpoint::Checkpointing {
-        every: scene.checkpoint_every,
-        path: scene.checkpoint.clone(),
-        scene: scene.to_toml(),
-        prior: trace.clone(),
-        candidates,
-    })
-}
-
-/// The plan of a relaxation -> the checkpoint read for this rank count ->
-/// relax from where it stopped (`--resume`).
-fn resume_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
-    let grid = CellGrid::new(
-        scene.origin,
-        scene.box_len,
-        scene.periodic,
-        relax_cell_diameter(scene),
-    );
-    let plan = Plan::new(grid, comm.rank(), comm.size())?;
-    let uniform = scene.sizes.is_mono().then(|| scene.sizes.r_max());
-    let path = &scene.checkpoint;
-    let resumed = relax::checkpoint::read(&plan, comm, path, &scene.to_toml(), uniform)?;
-    check_relax_size(scene, resumed.n_global as f64, comm)?;
-    progress.say(|| {
-        format!(
-            "packgen {}: resuming the relaxation of {} spheres from {} (iteration {}) on {} rank(s), {} thread(s) each",
-            env!("CARGO_PKG_VERSION"),
-            resumed.n_global,
-            path.display(),
-            resumed.iteration,
-            comm.size(),
-            rayon::current_num_threads()
-        )
-    });
-    progress.stage("relax");
-    crate::fault::at_stage(comm, "relax")?;
-    let trace = resumed.prior.clone();
-    let candidates = resumed.candidates;
-    let mut clock = StageClock::resumed(resumed.relax.clone());
-    let checkpointing = checkpointing(scene, &trace, candidates);
-    let mut particles = Particles::empty(0, uniform);
-    let outcome = relax::resume(
-        &plan,
-        comm,
-        &mut particles,
-        resumed,
-        &relax_params(scene),
-        &mut clock,
-        |line| progress.say(|| line.to_string()),
-        checkpointing.as_ref(),
-    )?;
-    end_relaxation(
-        scene,
-        &plan,
-        particles,
-        comm,
-        (trace, clock),
-        outcome,
-        candidates,
-        progress,
-    )
-}
-
-/// The end of a relaxation: a failure, or the (best-effort) packing
-/// measured and written; then the checkpoint, if any, is removed.
-#[allow(clippy::too_many_arguments)]
-fn end_relaxation(
-    scene: &Scene,
-    plan: &Plan,
-    mut particles: Particles,
-    comm: &dyn Comm,
-    (mut trace, clock): (RunTrace, StageClock),
-    outcome: relax::RelaxOutcome,
-    candidates: u64,
-    progress: &Progress,
-) -> Result<Summary> {
-    let target = scene
-        .target_fraction
-        .expect("relaxation has a target (checked by the scene)");
-    clock.finish(&mut trace);
-    if !outcome.converged {
-        let message = outcome.failure(scene.overlap_tolerance);
-        if !scene.best_effort {
-            return Err(Error::TargetNotReached { target, message });
-        }
-        progress.say(|| format!("warning: {message}; writing the overlap-free packing"));
-        relax::shrink(&mut particles, outcome.overlap_free_scale);
-    }
-    let summary = finish(
-        scene,
-        plan,
-        &particles,
-        comm,
-        trace,
-        candidates,
-        Some(outcome.converged),
-        progress,
-    )?;
-    if (scene.checkpoint_every > 0 || scene.options.resume) && comm.rank() == 0 {
-        // The packing is written: the checkpoint has done its work.
-        let _ = std::fs::remove_file(&scene.checkpoint);
-    }
-    Ok(summary)
 }
 
 /// measure -> write -> summary.

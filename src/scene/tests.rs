@@ -150,3 +150,39 @@ fn bad_fields_name_themselves() {
         assert!(e.contains(field), "{toml}: {e}");
     }
 }
+
+/// A resumed scene must record what the checkpoint's did, but for the
+/// output and the checkpoint interval; the difference names the key.
+#[test]
+fn differing_key_names_the_first_changed_key() {
+    let a = resolve("target_fraction = 0.6\nseed = 3").unwrap();
+    let same = Scene {
+        output: PathBuf::from("elsewhere.h5"),
+        checkpoint_every: 50,
+        ..a.clone()
+    };
+    assert_eq!(differing_key(&a.to_toml(), &same.to_toml()), None);
+    let seed = Scene {
+        seed: 4,
+        ..a.clone()
+    };
+    let d = differing_key(&a.to_toml(), &seed.to_toml()).unwrap();
+    assert_eq!(
+        (d.key.as_str(), d.then.as_str(), d.now.as_str()),
+        ("seed", "3", "4")
+    );
+    assert_eq!(d.field(), "seed (--seed)");
+    let tol = Scene {
+        overlap_tolerance: 1e-5,
+        ..a.clone()
+    };
+    let d = differing_key(&a.to_toml(), &tol.to_toml()).unwrap();
+    assert_eq!(d.field(), "overlap_tolerance (--overlap-tolerance)");
+    // A key only one of them has.
+    let b = resolve("target_fraction = 0.6\nseed = 3\ncount = 500").unwrap();
+    let d = differing_key(&a.to_toml(), &b.to_toml()).unwrap();
+    assert!(d.key == "box" || d.key == "count", "{d:?}");
+    let e = resolve("checkpoint_every = -3").unwrap_err();
+    assert_eq!(e.exit_code(), 2);
+    assert!(e.to_string().contains("--checkpoint-every"), "{e}");
+}
