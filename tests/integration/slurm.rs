@@ -4,7 +4,8 @@
 //! overridden on the command line and a tiny scene as its arguments. The
 //! job must end COMPLETED with exit code 0:0 in `sacct` (the batch step and
 //! the `srun` step), and its file must hold the same particles, bit for bit,
-//! as `mpirun -n 2` writes for the same scene.
+//! as `mpirun -n 2` writes for the same scene. `jobs/slurm-requeue.sh`
+//! is requeued once its checkpoint exists and must resume to the same bits.
 
 use crate::common::*;
 use std::path::Path;
@@ -196,4 +197,116 @@ fn slurm_jobs_complete_with_the_mpirun_file() {
             &format!("sbatch jobs/{script} vs mpirun -n 2"),
         );
     }
+}
+
+/// `jobs/slurm-requeue.sh`: a relaxation job requeued (`scontrol requeue`)
+/// once its checkpoint is on disk restarts, resumes from the checkpoint,
+/// ends COMPLETED, and writes the particles of an uninterrupted run, bit
+/// for bit.
+#[test]
+fn a_requeued_relaxation_job_resumes_to_the_same_bits() {
+    let Some(()) = slurm() else { return };
+    let scene = [
+        "--box",
+        "40,40,40",
+        "--periodic",
+        "xyz",
+        "--target-fraction",
+        "0.62",
+    ];
+    let dir = tempdir();
+    let d = dir.path();
+    ok(d, &[&scene[..], &["-q", "-o", "plain.h5"]].concat());
+    let reference = read(&d.join("plain.h5"));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/slurm-requeue.sh");
+    let bin_dir = Path::new(env!("CARGO_BIN_EXE_packgen")).parent().unwrap();
+    let path = format!(
+        "{}:{}",
+        bin_dir.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let ckpt = d.join("r.ckpt");
+    let out = Command::new("sbatch")
+        .args(["--parsable", "--job-name=packgen-test-requeue"])
+        .args(["--ntasks=2", "--cpus-per-task=1", "--mem-per-cpu=256M"])
+        .args(["--time=00:05:00", "-o", "requeue.log"])
+        .arg(format!("--chdir={}", d.display()))
+        .arg(&script)
+        .args(scene)
+        .args(["-o", "r.h5", "-q"])
+        .env("PATH", path)
+        .env("PACKGEN_CHECKPOINT", &ckpt)
+        .env("PACKGEN_CHECKPOINT_EVERY", "50")
+        .env(NO_LOCKING.0, NO_LOCKING.1)
+        .current_dir(d)
+        .output()
+        .expect("sbatch runs");
+    assert!(
+        out.status.success(),
+        "sbatch: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let id = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap()
+        .to_string();
+    let log = || std::fs::read_to_string(d.join("requeue.log")).unwrap_or_default();
+    let start = std::time::Instant::now();
+    while !ckpt.exists() {
+        assert!(
+            !d.join("r.h5").exists(),
+            "the job ended before its first checkpoint:\n{}",
+            log()
+        );
+        assert!(
+            start.elapsed().as_secs() < 240,
+            "no checkpoint after 240 s:\n{}",
+            log()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let requeued = Command::new("scontrol")
+        .args(["requeue", &id])
+        .output()
+        .expect("scontrol runs");
+    assert!(
+        requeued.status.success(),
+        "scontrol requeue {id}: {}",
+        String::from_utf8_lossy(&requeued.stderr)
+    );
+    // The restarted job runs to its end.
+    let state = loop {
+        let out = Command::new("sacct")
+            .args(["-j", &id, "-X", "-n", "-P", "-o", "State,ExitCode"])
+            .output()
+            .expect("sacct runs");
+        let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        let pending = Command::new("squeue")
+            .args(["-h", "-j", &id])
+            .output()
+            .is_ok_and(|o| !String::from_utf8_lossy(&o.stdout).trim().is_empty());
+        if !pending && (text.starts_with("COMPLETED") || text.starts_with("FAILED")) {
+            break text;
+        }
+        assert!(
+            start.elapsed().as_secs() < 400,
+            "job {id} still {text:?}:\n{}",
+            log()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(500));
+    };
+    let log = log();
+    assert_eq!(state, "COMPLETED|0:0", "job {id}:\n{log}");
+    assert!(
+        log.contains("resuming from"),
+        "job {id} did not resume:\n{log}"
+    );
+    assert!(!ckpt.exists(), "the checkpoint was kept");
+    assert_same_particles(
+        &read(&d.join("r.h5")),
+        &reference,
+        "requeued job vs one process",
+    );
 }
