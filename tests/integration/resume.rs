@@ -330,3 +330,30 @@ fn checkpoint_options_are_checked() {
     let out = run(d, cmd);
     refused(d, &out, 2, &["--resume", "relaxation"], "a deletion scene");
 }
+
+/// Another packgen version may compute other bits: its checkpoint is refused.
+#[test]
+fn a_checkpoint_of_another_version_is_refused() {
+    let dir = tempdir();
+    let d = dir.path();
+    checkpoint_of_growth(d);
+    {
+        let f = hdf5::File::open_rw(d.join("r.h5.ckpt")).unwrap();
+        f.delete_attr("packgen_version").unwrap();
+        let v: hdf5::types::VarLenUnicode = "0.0.0-other".parse().unwrap();
+        f.new_attr::<hdf5::types::VarLenUnicode>()
+            .shape(())
+            .create("packgen_version")
+            .unwrap()
+            .write_scalar(&v)
+            .unwrap();
+    }
+    let out = run(d, plain(GROWTH, &["-o", "r.h5", "--resume"]));
+    refused(
+        d,
+        &out,
+        2,
+        &["packgen 0.0.0-other", "r.h5.ckpt"],
+        "another version",
+    );
+}
