@@ -13,9 +13,8 @@ Every option overrides the same key of the scene file (keys are the option names
 '_' for '-': box, origin, radius, psd, psd_clip, psd_basis, periodic, algorithm,
 insertion_fraction, min_overlaps, overlap_threshold, target_fraction, best_effort, seed,
 output, refill, overlap_tolerance, max_iterations, count, growth_steps, checkpoint_every,
-checkpoint). A relative sieve
-table path (psd = \"table:FILE.csv\") in a scene file is relative to the scene file's
-directory; on the command line, to the working directory.
+checkpoint). A relative sieve table path (psd = \"table:FILE.csv\") in a scene file is
+relative to the scene file's directory; on the command line, to the working directory.
 Without a scene file packgen runs its embedded default scene (the seed report's):
 
     box = [20.0, 20.0, 20.0]
@@ -125,12 +124,12 @@ pub struct Cli {
     /// off for one radius and more for a size distribution (it keeps smaller spheres).
     #[arg(long, value_name = "N")]
     pub count: Option<f64>,
-    /// Threads per rank, 1 to 1024 [default: all cores, or RAYON_NUM_THREADS].
     /// Relaxation: grow the spheres to their radii in N steps, an integer in [0, 1000000];
     /// more steps is a slower growth and a denser jam, 0 places them at their final radii
     /// [default: 0 up to a target of 0.60, more steps the higher the target].
     #[arg(long, value_name = "N")]
     pub growth_steps: Option<i64>,
+    /// Threads per rank, 1 to 1024 [default: all cores, or RAYON_NUM_THREADS].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
     /// Relaxation: write a checkpoint at the first re-bin after every N iterations,
