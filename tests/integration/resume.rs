@@ -157,6 +157,7 @@ fn a_checkpoint_resumes_on_another_number_of_ranks() {
                     format!("{failing}:relax-iteration-{kill}"),
                 );
                 killed(d, cmd, "r.h5.ckpt", &what);
+                std::fs::copy(d.join("r.h5.ckpt"), d.join(format!("w{writers}.ckpt"))).unwrap();
                 let extra = ["-o", "r.h5", "--resume"];
                 let cmd = if n == 1 {
                     plain(scene, &extra)
@@ -168,7 +169,42 @@ fn a_checkpoint_resumes_on_another_number_of_ranks() {
                 std::fs::remove_file(d.join("r.h5")).unwrap();
             }
         }
+        // The checkpoints themselves do not depend on the rank count.
+        assert_eq!(
+            checkpoint_columns(&d.join("w1.ckpt")),
+            checkpoint_columns(&d.join("w3.ckpt")),
+            "{scene:?}: checkpoints of 1 and 3 ranks"
+        );
     }
+}
+
+/// The bits of a checkpoint's particle columns and plane counts.
+fn checkpoint_columns(path: &Path) -> Vec<Vec<u64>> {
+    let f = hdf5::File::open(path).unwrap();
+    let mut out = Vec::new();
+    for name in ["position", "radius"] {
+        if let Ok(ds) = f.dataset(&format!("particles/{name}")) {
+            out.push(
+                ds.read_raw::<f64>()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect(),
+            );
+        }
+    }
+    let ds = f.dataset("particles/velocity").unwrap();
+    let v = ds.read_raw::<f32>().unwrap();
+    out.push(v.iter().map(|v| u64::from(v.to_bits())).collect());
+    for name in ["id", "plane_count"] {
+        out.push(
+            f.dataset(&format!("particles/{name}"))
+                .unwrap()
+                .read_raw::<u64>()
+                .unwrap(),
+        );
+    }
+    out
 }
 
 /// A run killed with SIGKILL (no chance to clean up) once its first
