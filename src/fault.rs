@@ -22,10 +22,9 @@ pub fn at_stage(comm: &dyn Comm, stage: &str) -> Result<()> {
 }
 
 fn matches(spec: &str, rank: usize, stage: &str) -> bool {
-    spec.split_once(':')
-        .is_some_and(|(r, s)| {
-            (r.trim() == "*" || r.trim().parse() == Ok(rank)) && s.trim() == stage
-        })
+    spec.split_once(':').is_some_and(|(r, s)| {
+        (r.trim() == "*" || r.trim().parse() == Ok(rank)) && s.trim() == stage
+    })
 }
 
 #[cfg(test)]

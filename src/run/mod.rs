@@ -1,6 +1,8 @@
 //! The pipeline driver: plan, insert, delete, (reduce to target), measure,
 //! write — running only the stages the scene needs — and the summary a user
-//! reads at the end. Progress and summary come from rank 0 alone.
+//! reads at the end. Progress and summary come from rank 0 alone. The
+//! relaxation pipeline, with its checkpoints and `--resume`, is in
+//! `relaxation.rs`; the size checks before allocating in `size.rs`.
 
 use crate::candidates::{self, Candidates};
 use crate::comm::Comm;
@@ -8,17 +10,18 @@ use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
 use crate::error::{Error, Result};
 use crate::ghost;
 use crate::grid::CellGrid;
-use crate::insert::{self, InsertParams};
+use crate::insert::InsertParams;
 use crate::measure::{self, Stats};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
 use crate::refill;
-use crate::relax;
 use crate::scene::{Algorithm, Scene};
 use crate::trace::{RunTrace, StageClock};
 use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
 
+mod relaxation;
 mod size;
+use relaxation::{resume_relaxation, run_relaxation};
 pub use size::*;
 
 /// What a finished run reports.
@@ -65,6 +68,26 @@ impl Progress {
 /// names no algorithm and whose target deletion cannot reach is relaxed.
 pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     let progress = Progress::new(comm, scene.options.quiet);
+    if scene.options.resume {
+        return match scene.algorithm {
+            Algorithm::Relax => resume_relaxation(scene, comm, &progress),
+            // Such a scene relaxes after deletion falls short of its target.
+            _ if !scene.algorithm_given && scene.target_fraction.is_some() => {
+                let relaxed = Scene {
+                    algorithm: Algorithm::Relax,
+                    ..scene.clone()
+                };
+                resume_relaxation(&relaxed, comm, &progress)
+            }
+            other => Err(Error::invalid(
+                "resume (--resume)",
+                format!(
+                    "only a relaxation can be resumed; this scene runs algorithm {}",
+                    other.name()
+                ),
+            )),
+        };
+    }
     if scene.algorithm == Algorithm::Relax {
         return run_relaxation(scene, comm, &progress);
     }
@@ -207,70 +230,6 @@ fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) ->
         trace,
         candidates,
         target_reached,
-        progress,
-    )
-}
-
-/// insert (as many spheres as the target needs) -> random deletion to just
-/// above the target -> relax until the overlaps are below the tolerance.
-fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
-    let target = scene
-        .target_fraction
-        .expect("relaxation has a target (checked by the scene)");
-    let mut trace = RunTrace::default();
-    let (expected, fraction) = relax_draw(scene, target);
-    check_relax_size(scene, expected * fraction / target, comm)?;
-    let cell_diameter = relax_cell_diameter(scene);
-    let (plan, mut particles, candidates) = plan_and_insert(
-        scene,
-        comm,
-        progress,
-        cell_diameter,
-        fraction,
-        relax::bytes_per_sphere(scene.sizes.is_mono()),
-        &mut trace,
-        |plan, params| Ok(insert::insert(plan, params)),
-    )?;
-    reduce_to_target(
-        scene,
-        target,
-        to_target::Side::AtLeast,
-        &plan,
-        &mut particles,
-        comm,
-        &mut trace,
-        progress,
-    )?;
-
-    progress.stage("relax");
-    crate::fault::at_stage(comm, "relax")?;
-    let mut clock = StageClock::start("relax");
-    let params = relax::RelaxParams {
-        tolerance: scene.overlap_tolerance,
-        max_iterations: scene.max_iterations,
-        seed: scene.seed,
-        growth_steps: scene.growth_steps,
-    };
-    let outcome = relax::relax(&plan, comm, &mut particles, &params, &mut clock, |line| {
-        progress.say(|| line.to_string())
-    })?;
-    clock.finish(&mut trace);
-    if !outcome.converged {
-        let message = outcome.failure(scene.overlap_tolerance);
-        if !scene.best_effort {
-            return Err(Error::TargetNotReached { target, message });
-        }
-        progress.say(|| format!("warning: {message}; writing the overlap-free packing"));
-        relax::shrink(&mut particles, outcome.overlap_free_scale);
-    }
-    finish(
-        scene,
-        &plan,
-        &particles,
-        comm,
-        trace,
-        candidates,
-        Some(outcome.converged),
         progress,
     )
 }

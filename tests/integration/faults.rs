@@ -188,6 +188,9 @@ fn ranks_on_one_node_share_its_memory() {
     let out = run_or_hang(dir.path(), cmd, "a scene over the node's memory");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("--target-fraction") && stderr.contains("per rank"), "{stderr}");
+    assert!(
+        stderr.contains("--target-fraction") && stderr.contains("per rank"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("out.h5").exists());
 }
