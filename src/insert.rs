@@ -2,8 +2,15 @@
 //! its own stream seeded by (seed, global cell index). A rank generates its
 //! halo cells too, so the first ghosts cost no message, and the candidates do
 //! not depend on how the box is split.
+//!
+//! Relaxation must draw at least the volume its target needs:
+//! [`insert_at_least`] adds draw rounds (round k of a cell from the stream
+//! keyed by (seed, cell, k)) until the exact global volume sum reaches it.
 
+use crate::comm::Comm;
+use crate::error::{Error, Result};
 use crate::grid::CellGrid;
+use crate::measure;
 use crate::particles::{CellBatch, Particles};
 use crate::plan::Plan;
 use crate::psd::SizeDistribution;
@@ -58,22 +65,8 @@ fn kept_volume_per_draw(grid: &CellGrid, sizes: &SizeDistribution) -> f64 {
     match sizes {
         SizeDistribution::Mono(r) => volume(*r) * fit(*r),
         SizeDistribution::Poly(_) => {
-            let mut stream = CellStream::new(0, salt::INSERT, u64::MAX);
-            let n = 200_000;
-            let kept: f64 = (0..n)
-                .map(|_| {
-                    let r = sizes.sample(&mut stream);
-                    volume(r) * fit(r)
-                })
-                .sum::<f64>()
-                / n as f64;
-            kept * sizes.mean_volume() / {
-                let mut stream = CellStream::new(0, salt::INSERT, u64::MAX);
-                (0..n)
-                    .map(|_| volume(sizes.sample(&mut stream)))
-                    .sum::<f64>()
-                    / n as f64
-            }
+            sizes.fixed_sample_mean(|r| volume(r) * fit(r)) * sizes.mean_volume()
+                / sizes.fixed_sample_mean(volume)
         }
     }
 }
@@ -122,13 +115,31 @@ pub fn draw_cell(
     params: &InsertParams,
     lambda: f64,
     c: [usize; 3],
+    emit: impl FnMut(Draw),
+) {
+    draw_cell_in_round(grid, params, lambda, c, 0, 0, emit);
+}
+
+/// [`draw_cell`] for insertion round `round` of a cell that holds `first`
+/// particles from the earlier rounds: the stream is the cell's for the
+/// round (`salt::insert_round`), and the kept draws are numbered from
+/// `first` on (at most [`MAX_PER_CELL`] in all).
+fn draw_cell_in_round(
+    grid: &CellGrid,
+    params: &InsertParams,
+    lambda: f64,
+    c: [usize; 3],
+    round: u32,
+    first: u64,
     mut emit: impl FnMut(Draw),
 ) {
     let key = grid.index(c);
-    let mut stream = CellStream::new(params.seed, salt::INSERT, key);
-    let count = stream.poisson(lambda).min(MAX_PER_CELL);
+    let mut stream = CellStream::new(params.seed, salt::insert_round(round), key);
+    let count = stream
+        .poisson(lambda)
+        .min(MAX_PER_CELL.saturating_sub(first));
     let lo = grid.cell_lo(c);
-    let mut kept = 0;
+    let mut kept = first;
     for _ in 0..count {
         let r = params.sizes.sample(&mut stream);
         let bits = stream.next_u64();
@@ -153,6 +164,18 @@ pub fn draw_cell(
 /// Draws the candidates of every local cell (owned and halo) into the full
 /// particle store (f64 centres and ids): the start of relaxation.
 pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
+    insert_round(plan, params, 0, None)
+}
+
+/// Insertion round `round` over every local cell: each cell keeps the
+/// particles `previous` holds in it (the earlier rounds, in order) and adds
+/// its draws for the round after them, so a cell's rows stay in id order.
+fn insert_round(
+    plan: &Plan,
+    params: &InsertParams,
+    round: u32,
+    previous: Option<&Particles>,
+) -> Particles {
     let grid = &plan.grid;
     let lambda = params.mean_per_cell(grid);
     let pc = grid.plane_cells();
@@ -163,7 +186,17 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
             let cc = plan.coords_of_local(c);
             let key = grid.index(cc);
             let mut kept = 0;
-            draw_cell(grid, params, lambda, cc, |d| {
+            if let Some(p) = previous {
+                for i in p.cell(c) {
+                    batch.position.push(p.position[i]);
+                    if uniform.is_none() {
+                        batch.radius.push(p.r(i));
+                    }
+                    batch.id.push(p.id[i]);
+                    kept += 1;
+                }
+            }
+            draw_cell_in_round(grid, params, lambda, cc, round, u64::from(kept), |d| {
                 batch.position.push(d.centre);
                 if uniform.is_none() {
                     batch.radius.push(d.r);
@@ -183,6 +216,56 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
         .chunks(group)
         .flat_map(|chunk| chunk.par_iter().map(|&s| draw_plane(s)).collect::<Vec<_>>());
     Particles::from_batches(batches, plan.local_cells(), uniform)
+}
+
+/// Most insertion rounds [`insert_at_least`] draws after the first. Each
+/// round draws the deficit and a margin of several standard deviations, so
+/// one is almost always enough; the bound only turns a cell that cannot
+/// take more draws ([`MAX_PER_CELL`]) into an error instead of a loop.
+pub const MAX_EXTRA_ROUNDS: u32 = 64;
+
+/// Draws the first round ([`insert`]) and then, while the spheres drawn
+/// hold less than `target` (a fixed-point fraction of the box, see
+/// [`measure::fixed_of`]), one more round over every local cell at the
+/// insertion fraction `round_fraction(round, drawn)` (`drawn`: the fixed
+/// point volume so far). The volume is an exact global sum, so every rank
+/// takes the same decisions, and round k of a cell comes from its own
+/// stream for (seed, cell, k): the spheres do not depend on the split.
+/// Returns the store and the number of extra rounds drawn; a scene that
+/// the first round serves is drawn exactly as by [`insert`].
+pub fn insert_at_least(
+    plan: &Plan,
+    params: &InsertParams,
+    comm: &dyn Comm,
+    target: u128,
+    mut round_fraction: impl FnMut(u32, u128) -> f64,
+) -> Result<(Particles, u32)> {
+    let mut particles = insert(plan, params);
+    let box_volume = plan.grid.volume();
+    let mut round = 0;
+    loop {
+        let local = measure::local_volume(&particles, particles.owned(plan), |_| true, box_volume);
+        let drawn = comm.sum_u128(local);
+        if drawn >= target {
+            return Ok((particles, round));
+        }
+        if round == MAX_EXTRA_ROUNDS {
+            return Err(Error::TargetNotReached {
+                target: measure::fraction_of(target),
+                message: format!(
+                    "insertion drew only {:.6} of the box in {} rounds (the cells are full)",
+                    measure::fraction_of(drawn),
+                    round + 1
+                ),
+            });
+        }
+        let more = InsertParams {
+            insertion_fraction: round_fraction(round + 1, drawn),
+            ..params.clone()
+        };
+        round += 1;
+        particles = insert_round(plan, &more, round, Some(&particles));
+    }
 }
 
 #[cfg(test)]
@@ -214,6 +297,83 @@ mod tests {
             ids.extend_from_slice(&part.id[owned]);
         }
         assert_eq!(ids, alone.id);
+    }
+
+    /// An extra round keeps each cell's earlier particles first and draws
+    /// its own, numbered after them, the same however the box is split.
+    #[test]
+    fn extra_rounds_do_not_depend_on_the_split() {
+        let (grid, sizes) = setup(true);
+        let params = InsertParams {
+            seed: 11,
+            sizes: &sizes,
+            insertion_fraction: 0.7,
+        };
+        let round = |plan: &Plan| insert_round(plan, &params, 2, Some(&insert(plan, &params)));
+        let plan = Plan::new(grid.clone(), 0, 1).unwrap();
+        let (first, alone) = (insert(&plan, &params), round(&plan));
+        assert!(alone.len() > first.len() + first.len() / 2);
+        for c in 0..plan.local_cells() {
+            let (old, new) = (first.cell(c), alone.cell(c));
+            assert_eq!(
+                first.id[old.clone()],
+                alone.id[new.start..new.start + old.len()]
+            );
+            let key = grid.index(plan.coords_of_local(c));
+            for (k, &id) in alone.id[new].iter().enumerate() {
+                assert_eq!(id, particle_id(key, k as u64));
+            }
+        }
+        let (mut ids, mut radii) = (Vec::new(), Vec::new());
+        for r in 0..3 {
+            let plan = Plan::new(grid.clone(), r, 3).unwrap();
+            let part = round(&plan);
+            let owned = part.owned(&plan);
+            ids.extend_from_slice(&part.id[owned.clone()]);
+            radii.extend(owned.map(|i| part.r(i)));
+        }
+        assert_eq!(ids, alone.id);
+        assert_eq!(
+            radii,
+            (0..alone.len()).map(|i| alone.r(i)).collect::<Vec<_>>()
+        );
+    }
+
+    /// Rounds are drawn until the volume reaches the target, and a scene
+    /// whose cells cannot take more ends in an error, not a loop.
+    #[test]
+    fn insert_at_least_draws_rounds_until_the_target() {
+        let (grid, sizes) = setup(true);
+        let params = InsertParams {
+            seed: 5,
+            sizes: &sizes,
+            insertion_fraction: 0.5,
+        };
+        let plan = Plan::new(grid, 0, 1).unwrap();
+        let target = measure::fixed_of(1.6);
+        let mut asked = Vec::new();
+        let (p, rounds) =
+            insert_at_least(&plan, &params, &crate::comm::Local, target, |k, drawn| {
+                asked.push((k, drawn));
+                0.4
+            })
+            .unwrap();
+        assert!((3..=4).contains(&rounds), "{rounds} rounds");
+        assert_eq!(asked.len() as u32, rounds);
+        let volume =
+            |p: &Particles| measure::local_volume(p, p.owned(&plan), |_| true, plan.grid.volume());
+        assert!(volume(&p) >= target);
+        for (n, &(k, drawn)) in asked.iter().enumerate() {
+            assert_eq!(k as usize, n + 1);
+            assert!(drawn < target);
+        }
+        // Already there: no round, the first round's store.
+        let (q, none) =
+            insert_at_least(&plan, &params, &crate::comm::Local, 1, |_, _| 1.0).unwrap();
+        assert_eq!((none, &q), (0, &insert(&plan, &params)));
+        let e =
+            insert_at_least(&plan, &params, &crate::comm::Local, target, |_, _| 0.0).unwrap_err();
+        assert!(e.to_string().contains("65 rounds"), "{e}");
     }
 
     #[test]

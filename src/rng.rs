@@ -27,6 +27,19 @@ pub mod salt {
     pub const PRIORITY: u64 = 0x2;
     pub const RANDOM_DELETE: u64 = 0x3;
     pub const REFILL: u64 = 0x4;
+    /// Extra insertion rounds (`insert_round(k)` for round k >= 1).
+    const INSERT_ROUND: u64 = 0x5;
+
+    /// The salt of insertion round `round`: [`INSERT`] for the first
+    /// (round 0), then one distinct salt per round, so the stream of a
+    /// cell's extra draws is keyed by (seed, cell, round).
+    pub const fn insert_round(round: u32) -> u64 {
+        if round == 0 {
+            INSERT
+        } else {
+            INSERT_ROUND | (round as u64) << 8
+        }
+    }
 }
 
 /// The random stream of one global cell for one stage.
@@ -137,6 +150,16 @@ mod tests {
         assert_eq!(draw(7, 42), draw(7, 42));
         assert_ne!(draw(7, 42), draw(8, 42));
         assert_ne!(draw(7, 42), draw(7, 43));
+    }
+
+    #[test]
+    fn insert_rounds_have_their_own_streams() {
+        assert_eq!(salt::insert_round(0), salt::INSERT);
+        let salts: Vec<u64> = (0..64).map(salt::insert_round).collect();
+        for (k, a) in salts.iter().enumerate() {
+            assert!(![salt::PRIORITY, salt::RANDOM_DELETE, salt::REFILL].contains(a));
+            assert!(!salts[k + 1..].contains(a), "round {k}");
+        }
     }
 
     #[test]

@@ -3,19 +3,10 @@
 //! where the run's check does.
 
 use super::*;
-use crate::scene::{RunOptions, SceneInput};
 use std::f64::consts::PI;
 
 fn scene(toml: &str) -> Scene {
-    let input = SceneInput::from_toml(toml).expect("scene parses");
-    Scene::resolve(
-        input,
-        RunOptions {
-            force: true,
-            quiet: true,
-        },
-    )
-    .expect("scene resolves")
+    crate::scene::for_tests(toml)
 }
 
 fn options(ranks: usize) -> PlanOptions {

@@ -72,6 +72,9 @@ fn volume(r: f64) -> f64 {
     4.0 / 3.0 * PI * r * r * r
 }
 
+/// Draws of the fixed stream that estimates the moments with no closed form.
+const MOMENT_DRAWS: usize = 200_000;
+
 fn positive(field: &str, what: &str, v: f64) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
@@ -339,6 +342,29 @@ impl SizeDistribution {
         match self {
             SizeDistribution::Mono(r) => volume(*r),
             SizeDistribution::Poly(p) => p.mean_volume,
+        }
+    }
+
+    /// The mean of `f(r)` over a fixed stream of draws (the same on every
+    /// rank and every run): the estimate of the moments with no closed form.
+    pub fn fixed_sample_mean(&self, f: impl Fn(f64) -> f64) -> f64 {
+        let mut stream = CellStream::new(0, crate::rng::salt::INSERT, u64::MAX);
+        (0..MOMENT_DRAWS)
+            .map(|_| f(self.sample(&mut stream)))
+            .sum::<f64>()
+            / MOMENT_DRAWS as f64
+    }
+
+    /// The spread of the sphere volumes, `sqrt(E[v²]) / E[v]`: 1 for one
+    /// radius, about 5 for `lognormal:M,0.6`. The standard deviation of the
+    /// volume of a Poisson number of draws of mean `n` is `spread E[v] sqrt(n)`.
+    pub fn volume_spread(&self) -> f64 {
+        match self {
+            SizeDistribution::Mono(_) => 1.0,
+            SizeDistribution::Poly(_) => {
+                let second = self.fixed_sample_mean(|r| volume(r) * volume(r));
+                second.sqrt() / self.fixed_sample_mean(volume)
+            }
         }
     }
 

@@ -8,7 +8,7 @@ use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
 use crate::error::{Error, Result};
 use crate::ghost;
 use crate::grid::CellGrid;
-use crate::insert::{self, InsertParams};
+use crate::insert::InsertParams;
 use crate::measure::{self, Stats};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
@@ -229,7 +229,12 @@ fn run_relaxation(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result
         fraction,
         relax::bytes_per_sphere(scene.sizes.is_mono()),
         &mut trace,
-        |plan, params| Ok(insert::insert(plan, params)),
+        |plan, params| {
+            relax_insert(scene, target, plan, params, comm, |line| {
+                progress.say(|| line)
+            })
+            .map(|(particles, _)| particles)
+        },
     )?;
     reduce_to_target(
         scene,

@@ -1,13 +1,18 @@
 //! Sizes before anything is allocated: the bytes per candidate or sphere
 //! each pipeline holds at its peak, the rows a rank can index, and the
 //! refusals (exit 2, naming the fix) when a scene does not fit. `packgen
-//! plan` prints the same figures from the same functions.
+//! plan` prints the same figures from the same functions. Also what
+//! relaxation draws: the first round's margin and the extra rounds that
+//! make the drawn volume reach the target ([`relax_insert`]).
 
 use crate::candidates;
 use crate::comm::Comm;
 use crate::error::{Error, Result};
 use crate::grid::CellGrid;
 use crate::insert::{self, InsertParams};
+use crate::measure;
+use crate::particles::Particles;
+use crate::plan::Plan;
 use crate::relax;
 use crate::scene::Scene;
 
@@ -187,6 +192,59 @@ pub fn relax_draw(scene: &Scene, target: f64) -> (f64, f64) {
     (expected, fraction)
 }
 
+/// Standard deviations of the drawn volume that an extra insertion round
+/// draws beyond the deficit.
+pub const ROUND_MARGIN_SDS: f64 = 6.0;
+
+/// The standard deviation, as a fraction of the box, of the volume of the
+/// spheres drawn at insertion fraction `fraction`: a Poisson number of
+/// draws of mean `n = fraction V / E[v]` holds a volume of standard
+/// deviation `sqrt(n E[v²])`, which is `spread sqrt(fraction E[v] / V)` of
+/// the box (`spread = sqrt(E[v²]) / E[v]`, [`crate::psd::SizeDistribution::volume_spread`]).
+/// For one radius this is the `1 / sqrt(n)` of [`relax_draw`]; a wide
+/// distribution's few large spheres make it several times larger.
+pub fn drawn_volume_sd(scene: &Scene, fraction: f64) -> f64 {
+    let box_volume = scene.box_len.iter().product::<f64>();
+    scene.sizes.volume_spread() * (fraction * scene.sizes.mean_volume() / box_volume).sqrt()
+}
+
+/// The insertion fraction of an extra round when the spheres drawn so far
+/// hold `drawn` of the box and relaxation needs `target`: the deficit plus
+/// [`ROUND_MARGIN_SDS`] standard deviations of the volume drawn at the
+/// target ([`drawn_volume_sd`]), so that one round almost always suffices.
+pub fn round_fraction(scene: &Scene, target: f64, drawn: f64) -> f64 {
+    (target - drawn).max(0.0) + ROUND_MARGIN_SDS * drawn_volume_sd(scene, target)
+}
+
+/// Relaxation's insertion into `plan`: the first round at `params` (the
+/// fraction of [`relax_draw`]), then extra rounds of [`round_fraction`]
+/// until the spheres drawn hold at least `target` of the box
+/// ([`insert::insert_at_least`]), so the random deletion that follows can
+/// always stop at the target. `say` reports each extra round.
+pub fn relax_insert(
+    scene: &Scene,
+    target: f64,
+    plan: &Plan,
+    params: &InsertParams,
+    comm: &dyn Comm,
+    say: impl Fn(String),
+) -> Result<(Particles, u32)> {
+    insert::insert_at_least(
+        plan,
+        params,
+        comm,
+        measure::fixed_of(target),
+        |round, drawn| {
+            let drawn = measure::fraction_of(drawn);
+            let more = round_fraction(scene, target, drawn);
+            say(format!(
+            "insert: the spheres drawn hold {drawn:.4} of the box, less than the target {target}: round {round} draws {more:.4} more"
+        ));
+            more
+        },
+    )
+}
+
 /// The cell edge relaxation's grid uses (its skin included).
 pub fn relax_cell_diameter(scene: &Scene) -> f64 {
     2.0 * scene.sizes.r_max() * (1.0 + relax::RELAX_SKIN)
@@ -195,6 +253,87 @@ pub fn relax_cell_diameter(scene: &Scene) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::comm::Local;
+
+    /// The scene: a lognormal so wide (sigma 0.6 in log radius)
+    /// that a few large spheres hold most of the volume.
+    fn wide(seed: u64) -> Scene {
+        crate::scene::for_tests(&format!(
+            "box = [3.0, 3.0, 3.0]\npsd = \"lognormal:0.05,0.6\"\nperiodic = \"xyz\"\ntarget_fraction = 0.6\nseed = {seed}\n"
+        ))
+    }
+
+    /// Relaxation's plan and first-round parameters for `scene` on one process.
+    fn first_round(scene: &Scene) -> (Plan, f64) {
+        let grid = CellGrid::new(
+            scene.origin,
+            scene.box_len,
+            scene.periodic,
+            relax_cell_diameter(scene),
+        );
+        let fraction = relax_draw(scene, scene.target_fraction.unwrap()).1;
+        (Plan::new(grid, 0, 1).unwrap(), fraction)
+    }
+
+    /// One radius: the first round's margin is six standard deviations of
+    /// the drawn volume, as before. The wide lognormal: the volumes spread
+    /// about 5 times more, so the same `6 / sqrt(N)` is little more than one
+    /// standard deviation, and an extra round draws the deficit plus six.
+    #[test]
+    fn margins_in_standard_deviations_of_the_drawn_volume() {
+        let mono = crate::scene::for_tests(
+            "box = [30.0, 30.0, 30.0]\nradius = 1.0\ntarget_fraction = 0.6\n",
+        );
+        assert_eq!(mono.sizes.volume_spread(), 1.0);
+        let (_, fraction) = relax_draw(&mono, 0.6);
+        let sds = (fraction - 0.6) / drawn_volume_sd(&mono, 0.6);
+        assert!((sds - 6.0).abs() < 1e-6, "{sds}");
+
+        let wide = wide(1);
+        let spread = wide.sizes.volume_spread();
+        assert!((4.0..6.0).contains(&spread), "spread {spread}");
+        let (_, fraction) = relax_draw(&wide, 0.6);
+        let sd = drawn_volume_sd(&wide, 0.6);
+        let sds = (fraction - 0.6) / sd;
+        assert!(sds < 1.5, "first-round margin {sds} standard deviations");
+        // A round draws the deficit and six standard deviations more.
+        let more = round_fraction(&wide, 0.6, 0.58);
+        assert!((more - (0.02 + 6.0 * sd)).abs() < 1e-12, "{more}");
+        assert_eq!(round_fraction(&wide, 0.6, 0.61), 6.0 * sd);
+    }
+
+    /// The draw of the scene holds the target's volume for seeds
+    /// 1-20 (three of which the first round leaves short: 7, 13 and 20),
+    /// and the seeds the first round serves are drawn exactly as before.
+    #[test]
+    fn relax_insert_holds_the_target_volume_for_seeds_1_to_20() {
+        let mut short = Vec::new();
+        for seed in 1..=20 {
+            let scene = wide(seed);
+            let (plan, fraction) = first_round(&scene);
+            let params = InsertParams {
+                seed,
+                sizes: &scene.sizes,
+                insertion_fraction: fraction,
+            };
+            let (p, rounds) = relax_insert(&scene, 0.6, &plan, &params, &Local, |_| {}).unwrap();
+            let (_, phi) = measure::measure_fraction(&plan, &p, &Local, |_| true);
+            assert!(phi >= 0.6, "seed {seed}: drawn {phi}");
+            if rounds == 0 {
+                assert_eq!(p, insert::insert(&plan, &params), "seed {seed}");
+            } else {
+                short.push(seed);
+                let first = insert::insert(&plan, &params);
+                let (_, first_phi) = measure::measure_fraction(&plan, &first, &Local, |_| true);
+                assert!(first_phi < 0.6, "seed {seed}");
+            }
+            // Ids unique and in order within each cell (canonical order).
+            for c in 0..plan.local_cells() {
+                assert!(p.id[p.cell(c)].windows(2).all(|w| w[0] < w[1]));
+            }
+        }
+        assert_eq!(short, [7, 13, 20]);
+    }
 
     /// The 32-bit row index of a rank: refused just above the limit, with
     /// the number of ranks that fits; accepted at it.

@@ -629,3 +629,18 @@ pub(crate) fn check_output(path: &Path, force: bool) -> Result<()> {
     }
     Ok(())
 }
+
+/// A scene from TOML for the unit tests (overwrite allowed, quiet),
+/// panicking when it does not parse or resolve.
+#[cfg(test)]
+pub(crate) fn for_tests(toml: &str) -> Scene {
+    let input = SceneInput::from_toml(toml).expect("scene parses");
+    Scene::resolve(
+        input,
+        RunOptions {
+            force: true,
+            quiet: true,
+        },
+    )
+    .expect("scene resolves")
+}
