@@ -18,3 +18,4 @@ mod ranks;
 mod sieve;
 mod signals;
 mod slurm;
+mod wide;

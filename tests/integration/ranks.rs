@@ -251,6 +251,43 @@ fn relaxation_walled_poly_055_is_rank_and_thread_invariant() {
     );
 }
 
+/// A distribution whose volume a few large spheres hold (1 % of radius
+/// 0.25 among radius 0.05): the first draw of seed 6 falls short of 0.5
+/// (0.4657), so an extra insertion round is drawn, from each cell's stream
+/// for (seed, cell, round) and decided on exact global sums: the same
+/// spheres on 1-4 ranks and 1-2 threads.
+#[test]
+fn relaxation_extra_insert_round_is_rank_and_thread_invariant() {
+    let Some(mpirun) = mpirun("the extra insertion round rank-invariance test") else {
+        return;
+    };
+    let args = [
+        "--box",
+        "1.5,1.5,3",
+        "--periodic",
+        "xyz",
+        "--psd",
+        "discrete:0.05@0.99,0.25@0.01",
+        "--target-fraction",
+        "0.5",
+        "--seed",
+        "6",
+    ];
+    // The round must happen here, or this would test the first draw only.
+    let dir = tempdir();
+    let mut probe = args.to_vec();
+    probe.extend(["-o", "probe.h5"]);
+    let stderr = String::from_utf8_lossy(&ok(dir.path(), &probe).stderr).into_owned();
+    assert!(stderr.contains("round 1 draws"), "{stderr}");
+    assert_rank_invariant(
+        &mpirun,
+        "periodic, discrete 0.05/0.25, relaxation to 0.5 with an extra insertion round",
+        &args,
+        "1e-6",
+        &["relax"],
+    );
+}
+
 #[test]
 fn bad_input_is_reported_once_and_every_rank_exits() {
     let Some(mpirun) = mpirun("the bad-input test on 3 ranks") else {
