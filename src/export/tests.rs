@@ -33,6 +33,7 @@ fn sample_file(dir: &Path, n: usize) -> PathBuf {
         max_overlap: 0.0,
         overlapping_pairs: 0,
         stages_run: "insert".into(),
+        passing: None,
     };
     let particles = LocalParticles {
         position: &position,

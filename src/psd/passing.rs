@@ -1,12 +1,13 @@
-//! The d10, d50 and d90 by mass of the spheres a run wrote, exact and the
-//! same on any number of ranks.
+//! The d10, d50 and d90 by mass and by number of the spheres a run wrote,
+//! exact and the same on any number of ranks.
 //!
-//! `d_q` is the smallest written diameter `d` such that the spheres of
-//! diameter at most `d` hold at least the fraction `q` of the total mass
-//! (volume; one density). Each sphere's mass is the fixed-point integer
-//! `floor((r / r_max)³ 2⁶⁴)`, so sums are exact integers whatever the order
-//! or the split over ranks, and the comparison `100 m(≤ d) ≥ 100 q M` is
-//! exact. Each rank sorts its radii once and keeps block prefix sums; the
+//! `d_q` by mass is the smallest written diameter `d` such that the spheres
+//! of diameter at most `d` hold at least the fraction `q` of the total mass
+//! (volume; one density); by number, at least the fraction `q` of the
+//! spheres. Each sphere's mass is the fixed-point integer
+//! `floor((r / r_max)³ 2⁶⁴)` (by number, 1), so sums are exact integers
+//! whatever the order or the split over ranks, and the comparison
+//! `100 m(≤ d) ≥ 100 q M` is exact. Each rank sorts its radii once and keeps block prefix sums; the
 //! answer is found by bisection over the bit patterns of positive `f64`
 //! (ordered like the values), one global sum per step: at most 64 steps per
 //! quantile, and the answer is always one of the written radii.
@@ -14,6 +15,7 @@
 use rayon::slice::ParallelSliceMut;
 
 use crate::comm::Comm;
+use crate::psd::Basis;
 
 /// The quantiles the summary prints, in percent of the mass.
 pub const SUMMARY_PERCENTS: [u32; 3] = [10, 50, 90];
@@ -23,16 +25,18 @@ const BLOCK: usize = 4096;
 /// 2^64 as a float: the fixed-point unit of a mass.
 const FIXED_ONE: f64 = 18_446_744_073_709_551_616.0;
 
-/// One rank's radii, sorted, with their fixed-point masses summed per block.
+/// One rank's radii, sorted, with their fixed-point masses (or counts)
+/// summed per block.
 struct Sorted {
     radii: Vec<f64>,
     /// `prefix[k]`: mass of `radii[..k * BLOCK]`.
     prefix: Vec<u128>,
     scale: f64,
+    basis: Basis,
 }
 
 impl Sorted {
-    fn new(radii: &[f64], r_max: f64) -> Self {
+    fn new(radii: &[f64], r_max: f64, basis: Basis) -> Self {
         let mut radii = radii.to_vec();
         radii.par_sort_unstable_by(f64::total_cmp);
         let scale = 1.0 / r_max;
@@ -40,6 +44,7 @@ impl Sorted {
             radii,
             prefix: vec![0],
             scale,
+            basis,
         };
         let mut acc = 0u128;
         for block in this.radii.chunks(BLOCK) {
@@ -49,10 +54,16 @@ impl Sorted {
         this
     }
 
+    /// The weight of one sphere: its fixed-point mass, or 1 by number.
     #[inline]
     fn mass(&self, r: f64) -> u128 {
-        let s = r * self.scale;
-        (s * s * s * FIXED_ONE) as u128
+        match self.basis {
+            Basis::Mass => {
+                let s = r * self.scale;
+                (s * s * s * FIXED_ONE) as u128
+            }
+            Basis::Number => 1,
+        }
     }
 
     /// Mass of the radii `<= x`.
@@ -71,11 +82,47 @@ impl Sorted {
     }
 }
 
-/// The diameters that `percents` of the mass pass, over the radii of every
-/// rank (`radii`: this rank's own spheres). `None` when there are no spheres
-/// or every radius is the same. Collective: every rank calls it.
-pub fn mass_passing_diameters(
+/// The d10, d50 and d90 (diameters) of a packing by mass and by number:
+/// what the summary prints and the file's attributes hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Passing {
+    pub mass: [f64; 3],
+    pub number: [f64; 3],
+}
+
+/// The two lines the summary and `packgen report` print, each after `indent`.
+pub fn passing_text(p: &Passing, indent: &str) -> String {
+    [("mass  ", p.mass), ("number", p.number)]
+        .iter()
+        .map(|(what, d)| {
+            format!(
+                "{indent}d10 d50 d90 {what} {:.6} {:.6} {:.6} (diameters)\n",
+                d[0], d[1], d[2]
+            )
+        })
+        .collect()
+}
+
+/// [`SUMMARY_PERCENTS`] of the spheres of every rank (`radii`: this rank's
+/// own) by mass and by number; `None` when there are no spheres or every
+/// radius is the same. Collective: every rank calls it.
+pub fn summary_passing(radii: &[f64], comm: &dyn Comm) -> Option<Passing> {
+    let of = |basis| {
+        passing_diameters(radii, basis, comm, &SUMMARY_PERCENTS).map(|d| [d[0], d[1], d[2]])
+    };
+    Some(Passing {
+        mass: of(Basis::Mass)?,
+        number: of(Basis::Number)?,
+    })
+}
+
+/// The diameters that `percents` of the mass (or of the number, by
+/// `basis`) pass, over the radii of every rank (`radii`: this rank's own
+/// spheres). `None` when there are no spheres or every radius is the same.
+/// Collective: every rank calls it.
+pub fn passing_diameters(
     radii: &[f64],
+    basis: Basis,
     comm: &dyn Comm,
     percents: &[u32],
 ) -> Option<Vec<f64>> {
@@ -85,7 +132,7 @@ pub fn mass_passing_diameters(
     if !(lo.is_finite() && hi > lo && lo > 0.0) {
         return None;
     }
-    let sorted = Sorted::new(radii, hi);
+    let sorted = Sorted::new(radii, hi, basis);
     let total = comm.sum_u128(sorted.total());
     let answers = percents
         .iter()
@@ -133,7 +180,7 @@ mod tests {
         let radii: Vec<f64> = (0..3 * BLOCK + 17)
             .map(|_| 0.2 + stream.uniform())
             .collect();
-        let got = mass_passing_diameters(&radii, &Local, &SUMMARY_PERCENTS).unwrap();
+        let got = passing_diameters(&radii, Basis::Mass, &Local, &SUMMARY_PERCENTS).unwrap();
         for (d, q) in got.iter().zip([0.1, 0.5, 0.9]) {
             assert_eq!(*d, reference(&radii, q), "q = {q}");
             assert!(radii.contains(&(d / 2.0)));
@@ -147,12 +194,34 @@ mod tests {
         // the small ones hold 9/17 = 52.9 % of the mass.
         let mut radii = vec![1.0; 9];
         radii.push(2.0);
-        let got = mass_passing_diameters(&radii, &Local, &[10, 50, 52, 53, 90, 100]).unwrap();
-        assert_eq!(got, vec![2.0, 2.0, 2.0, 4.0, 4.0, 4.0]);
+        let got = passing_diameters(&radii, Basis::Mass, &Local, &[10, 50, 52, 53, 90, 100]);
+        assert_eq!(got.unwrap(), vec![2.0, 2.0, 2.0, 4.0, 4.0, 4.0]);
+        // By number the small ones are 90 % of the spheres.
+        let got = passing_diameters(&radii, Basis::Number, &Local, &[10, 50, 90, 91, 100]);
+        assert_eq!(got.unwrap(), vec![2.0, 2.0, 2.0, 4.0, 4.0]);
         assert_eq!(
-            mass_passing_diameters(&[1.5; 4], &Local, &SUMMARY_PERCENTS),
-            None
+            summary_passing(&radii, &Local),
+            Some(Passing {
+                mass: [2.0, 4.0, 4.0],
+                number: [2.0, 2.0, 2.0]
+            })
         );
-        assert_eq!(mass_passing_diameters(&[], &Local, &SUMMARY_PERCENTS), None);
+        assert_eq!(summary_passing(&[1.5; 4], &Local), None);
+        assert_eq!(summary_passing(&[], &Local), None);
+    }
+
+    /// By number: the smallest written diameter with at least q N spheres
+    /// at or below it (the sorted radius of rank ceil(q N)).
+    #[test]
+    fn number_quantiles_are_order_statistics() {
+        let mut stream = crate::rng::CellStream::new(5, 1, 4);
+        let radii: Vec<f64> = (0..2 * BLOCK + 5).map(|_| 0.1 + stream.uniform()).collect();
+        let mut sorted = radii.clone();
+        sorted.sort_by(f64::total_cmp);
+        let got = passing_diameters(&radii, Basis::Number, &Local, &SUMMARY_PERCENTS).unwrap();
+        for (d, q) in got.iter().zip([10, 50, 90]) {
+            let rank = (q * radii.len()).div_ceil(100);
+            assert_eq!(*d, 2.0 * sorted[rank - 1], "q = {q}");
+        }
     }
 }

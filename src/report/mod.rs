@@ -261,16 +261,8 @@ fn summary(out: &mut String, path: &Path, f: &PackingFile, x: &Extras, stages: &
                 out,
                 "radius             {lo:.6} .. {hi:.6} (mean {mean:.6})"
             );
-            if let Some(d) = crate::psd::passing::mass_passing_diameters(
-                &f.radius,
-                &crate::comm::Local,
-                &crate::psd::passing::SUMMARY_PERCENTS,
-            ) {
-                let _ = writeln!(
-                    out,
-                    "d10 d50 d90 mass   {:.6} {:.6} {:.6} (diameters)",
-                    d[0], d[1], d[2]
-                );
+            if let Some(p) = crate::psd::passing::summary_passing(&f.radius, &crate::comm::Local) {
+                out.push_str(&crate::psd::passing::passing_text(&p, ""));
             }
         }
     }

@@ -22,6 +22,7 @@ fn attrs(n: u64, fraction: f64) -> FileAttributes {
         max_overlap: 0.0,
         overlapping_pairs: 0,
         stages_run: "insert,delete,relax".into(),
+        passing: None,
     }
 }
 

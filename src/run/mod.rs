@@ -12,6 +12,7 @@ use crate::insert::InsertParams;
 use crate::measure::{self, Stats};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
+use crate::psd::passing::{passing_text, summary_passing, Passing};
 use crate::refill;
 use crate::relax;
 use crate::scene::{Algorithm, Scene};
@@ -32,8 +33,9 @@ pub struct Summary {
     pub trace: RunTrace,
     /// True when a target was given and reached.
     pub target_reached: Option<bool>,
-    /// d10, d50, d90 by mass of the written spheres (None if all are equal).
-    pub mass_passing: Option<Vec<f64>>,
+    /// d10, d50, d90 by mass and by number of the written spheres (None if
+    /// all are equal).
+    pub passing: Option<Passing>,
 }
 
 /// Prints progress on rank 0 unless quiet, with a bar below the lines when
@@ -305,24 +307,20 @@ fn finish(
     );
     clock.finish(&mut trace);
 
+    let passing = match &particles.radius {
+        Radii::Uniform(_) => None,
+        Radii::PerParticle(v) => summary_passing(&v[particles.owned(plan)], comm),
+    };
     let clock = StageClock::start("write");
-    write_output(scene, plan, particles, comm, &stats, &trace)?;
+    write_output(scene, plan, particles, comm, &stats, passing, &trace)?;
     clock.finish(&mut trace);
 
-    let mass_passing = match &particles.radius {
-        Radii::Uniform(_) => None,
-        Radii::PerParticle(v) => crate::psd::passing::mass_passing_diameters(
-            &v[particles.owned(plan)],
-            comm,
-            &crate::psd::passing::SUMMARY_PERCENTS,
-        ),
-    };
     let summary = Summary {
         stats,
         candidates,
         trace,
         target_reached,
-        mass_passing,
+        passing,
     };
     progress.say(|| summary_text(scene, &summary));
     Ok(summary)
@@ -441,6 +439,7 @@ fn write_output(
     particles: &Particles,
     comm: &dyn Comm,
     stats: &Stats,
+    passing: Option<Passing>,
     trace: &RunTrace,
 ) -> Result<()> {
     let owned = particles.owned(plan);
@@ -470,6 +469,7 @@ fn write_output(
         max_overlap: stats.max_overlap,
         overlapping_pairs: stats.overlapping_pairs,
         stages_run: stages.join(","),
+        passing,
     };
     write::write_packing(&scene.output, comm, &local, &attrs, trace)
 }
@@ -495,11 +495,8 @@ pub fn summary_text(scene: &Scene, s: &Summary) -> String {
         "  max overlap        {:.3e} of the smaller radius\n",
         s.stats.max_overlap
     );
-    if let Some(d) = &s.mass_passing {
-        out += &format!(
-            "  d10 d50 d90 mass   {:.6} {:.6} {:.6} (diameters)\n",
-            d[0], d[1], d[2]
-        );
+    if let Some(p) = &s.passing {
+        out += &passing_text(p, "  ");
     }
     out += &format!("  candidates         {}\n", s.candidates);
     out += "  stage times (s)   ";

@@ -13,7 +13,9 @@
 //! root attributes       box_lo, box_hi (3 f64), periodic (3 u8), seed, n_particles,
 //!                       n_ranks, overlapping_pairs (u64), packing_fraction, max_overlap,
 //!                       target_fraction (f64, only when set), algorithm, packgen_version,
-//!                       scene, stages_run (UTF-8 strings), time_<stage> (f64 seconds)
+//!                       scene, stages_run (UTF-8 strings), time_<stage> (f64 seconds),
+//!                       d10_d50_d90_mass, d10_d50_d90_number (3 f64 diameters, only
+//!                       when the radii are not all equal)
 //! ```
 //!
 //! Strings are variable-length UTF-8 scalars, which h5py returns as `str`.
@@ -112,6 +114,8 @@ pub struct FileAttributes {
     pub overlapping_pairs: u64,
     /// The stages that ran, e.g. `insert,delete`.
     pub stages_run: String,
+    /// d10, d50, d90 by mass and by number (None: one radius).
+    pub passing: Option<crate::psd::passing::Passing>,
 }
 
 /// The temporary name `path` is written under before it is renamed into
@@ -292,6 +296,9 @@ fn agree_on_metadata(
     a.target_fraction.map(f64::to_bits).hash(&mut h);
     (a.n_particles, a.n_ranks, &a.packgen_version, &a.scene).hash(&mut h);
     (a.max_overlap.to_bits(), a.overlapping_pairs, &a.stages_run).hash(&mut h);
+    a.passing
+        .map(|p| (p.mass.map(f64::to_bits), p.number.map(f64::to_bits)))
+        .hash(&mut h);
     for stage in &trace.stages {
         (&stage.name, stage.rows.len()).hash(&mut h);
         for r in &stage.rows {
@@ -500,6 +507,10 @@ fn write_diagnostics(
     Ok(())
 }
 
+/// The attributes of d10, d50, d90 (diameters) by mass and by number.
+pub const PASSING_MASS: &str = "d10_d50_d90_mass";
+pub const PASSING_NUMBER: &str = "d10_d50_d90_number";
+
 fn write_attributes(file: &File, a: &FileAttributes, stages: &Stages) -> hdf5::Result<()> {
     array_attr(file, "box_lo", &a.box_lo)?;
     array_attr(file, "box_hi", &a.box_hi)?;
@@ -517,6 +528,10 @@ fn write_attributes(file: &File, a: &FileAttributes, stages: &Stages) -> hdf5::R
     scalar_attr(file, "max_overlap", a.max_overlap)?;
     scalar_attr(file, "overlapping_pairs", a.overlapping_pairs)?;
     str_attr(file, "stages_run", &a.stages_run)?;
+    if let Some(p) = &a.passing {
+        array_attr(file, PASSING_MASS, &p.mass)?;
+        array_attr(file, PASSING_NUMBER, &p.number)?;
+    }
     for (name, &seconds) in stages.names.iter().zip(&stages.seconds) {
         scalar_attr(file, &format!("time_{name}"), seconds)?;
     }

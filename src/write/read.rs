@@ -28,6 +28,9 @@ pub struct PackingFile {
     pub scene: String,
     pub algorithm: String,
     pub target_fraction: Option<f64>,
+    /// d10, d50, d90 by mass and by number (absent for one radius and in
+    /// files from before they were written).
+    pub passing: Option<crate::psd::passing::Passing>,
     /// `/diagnostics/<stage>` in stage order: rows of
     /// (elapsed, particles, packing_fraction, overlapping_pairs, max_overlap, changed).
     pub diagnostics: Vec<(String, Vec<[f64; 6]>)>,
@@ -56,6 +59,15 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
         None
     };
 
+    let passing = if has_attr(&file, super::PASSING_MASS)? {
+        Some(crate::psd::passing::Passing {
+            mass: triple(&file, super::PASSING_MASS)?,
+            number: triple(&file, super::PASSING_NUMBER)?,
+        })
+    } else {
+        None
+    };
+
     Ok(PackingFile {
         position,
         radius,
@@ -69,6 +81,7 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
         scene: string(&file, "scene")?,
         algorithm: string(&file, "algorithm")?,
         target_fraction,
+        passing,
         diagnostics: diagnostics(&file)?,
     })
 }

@@ -20,6 +20,7 @@ fn attrs(n: u64) -> FileAttributes {
         max_overlap: 1.5e-12,
         overlapping_pairs: 0,
         stages_run: "insert,delete".into(),
+        passing: None,
     }
 }
 
@@ -75,6 +76,7 @@ fn check_common(f: &PackingFile, a: &FileAttributes) {
     assert_eq!(f.scene, a.scene);
     assert_eq!(f.algorithm, a.algorithm);
     assert_eq!(f.target_fraction, a.target_fraction);
+    assert_eq!(f.passing, a.passing);
     let t = trace();
     assert_eq!(f.diagnostics.len(), t.stages.len());
     for ((name, rows), stage) in f.diagnostics.iter().zip(&t.stages) {
@@ -141,6 +143,9 @@ fn check_extra_attributes(path: &Path, a: &FileAttributes) {
     if a.target_fraction.is_some() {
         expected.push("target_fraction");
     }
+    if a.passing.is_some() {
+        expected.extend(["d10_d50_d90_mass", "d10_d50_d90_number"]);
+    }
     expected.sort();
     assert_eq!(names, expected);
     let conn = file.dataset("xdmf/connectivity").unwrap();
@@ -170,7 +175,11 @@ fn per_particle_radius_round_trips() {
         radius: RadiusColumn::PerParticle(&rad),
         id: &id,
     };
-    let a = attrs(1234);
+    let mut a = attrs(1234);
+    a.passing = Some(crate::psd::passing::Passing {
+        mass: [0.5, 1.25, 2.0],
+        number: [0.25, 0.75, 1.5],
+    });
     write_packing(&path, &Local, &p, &a, &trace()).unwrap();
     assert_eq!(listing(dir.path()), vec!["pack.h5", "pack.xmf"]);
 

@@ -1,5 +1,5 @@
 //! Sieve tables end to end: `--psd table:FILE.csv` and `psd_basis`, the
-//! d10/d50/d90 by mass in the summary, where a relative table path is read
+//! d10/d50/d90 by mass and by number in the summary and the file, where a relative table path is read
 //! from, and refusals of bad tables.
 
 use crate::common::*;
@@ -13,9 +13,14 @@ const SIEVE: &str =
 
 /// The `d10 d50 d90 mass` line of a summary.
 fn printed_passing(stderr: &str) -> [f64; 3] {
+    printed_line(stderr, "d10 d50 d90 mass")
+}
+
+/// The three numbers of the summary line that starts with `start`.
+fn printed_line(stderr: &str, start: &str) -> [f64; 3] {
     let line = stderr
         .lines()
-        .find(|l| l.trim_start().starts_with("d10 d50 d90 mass"))
+        .find(|l| l.trim_start().starts_with(start))
         .unwrap_or_else(|| panic!("no d10/d50/d90 line in\n{stderr}"));
     let v: Vec<f64> = line
         .split_whitespace()
@@ -38,6 +43,55 @@ fn passing_of(radii: &[f64], q: f64) -> f64 {
         }
     }
     2.0 * r[r.len() - 1]
+}
+
+/// Brute force by number: the smallest diameter with at least `q` of the
+/// spheres at or below it.
+fn number_passing_of(radii: &[f64], q: u32) -> f64 {
+    let mut r = radii.to_vec();
+    r.sort_by(f64::total_cmp);
+    2.0 * r[(q as usize * r.len()).div_ceil(100) - 1]
+}
+
+/// The summary prints d10/d50/d90 by mass and by number, and the file holds
+/// the same values as attributes (`d10_d50_d90_mass`, `d10_d50_d90_number`),
+/// both equal to a brute-force count over the written radii; one radius
+/// writes neither.
+#[test]
+fn summary_and_file_report_d10_d50_d90_by_number_and_mass() {
+    let dir = tempdir();
+    let args = [
+        "--box",
+        "16,12,10",
+        "--periodic",
+        "xyz",
+        "--psd",
+        "uniform:0.3,1.0",
+        "--algorithm",
+        "1",
+        "-o",
+        "p.h5",
+    ];
+    let stderr = String::from_utf8_lossy(&ok(dir.path(), &args).stderr).into_owned();
+    let file = read(&dir.path().join("p.h5"));
+    let passing = file.passing.expect("the file holds d10/d50/d90");
+    let number = printed_line(&stderr, "d10 d50 d90 number");
+    let mass = check_printed_against_file(&stderr, &file.radius);
+    for (k, q) in [10, 50, 90].into_iter().enumerate() {
+        let exact = number_passing_of(&file.radius, q);
+        assert_eq!(passing.number[k], exact, "d{q} by number");
+        assert!((number[k] - exact).abs() < 1e-6, "printed d{q} by number");
+        let by_mass = passing_of(&file.radius, f64::from(q) / 100.0);
+        assert!((passing.mass[k] - by_mass).abs() < 1e-12, "d{q} by mass");
+        assert!((mass[k] - by_mass).abs() < 1e-6);
+    }
+    // Small spheres are the many, large ones hold the mass.
+    assert!(passing.number[1] < passing.mass[1]);
+    ok(
+        dir.path(),
+        &["--box", "16,12,10", "--algorithm", "1", "-o", "m.h5"],
+    );
+    assert_eq!(read(&dir.path().join("m.h5")).passing, None);
 }
 
 fn check_printed_against_file(stderr: &str, radii: &[f64]) -> [f64; 3] {

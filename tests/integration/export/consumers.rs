@@ -53,6 +53,7 @@ fn write_file(path: &Path, f: &PackingFile) {
         max_overlap: 0.0,
         overlapping_pairs: 0,
         stages_run: "test".into(),
+        passing: None,
     };
     let particles = LocalParticles {
         position: &f.position,
