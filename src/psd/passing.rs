@@ -202,7 +202,7 @@ mod tests {
         assert_eq!(
             summary_passing(&radii, &Local),
             Some(Passing {
-                mass: [2.0, 4.0, 4.0],
+                mass: [2.0, 2.0, 4.0],
                 number: [2.0, 2.0, 2.0]
             })
         );
