@@ -3,13 +3,12 @@
 //! relaxation up from its checkpoint (`--resume`); then measure and write,
 //! and remove the checkpoint once the packing is written.
 
-use super::{check_relax_size, relax_cell_diameter, relax_draw};
+use super::{check_relax_size, relax_cell_diameter, relax_draw, relax_insert};
 use super::{finish, plan_and_insert, reduce_to_target, Progress, Summary};
 use crate::comm::Comm;
 use crate::delete::to_target;
 use crate::error::{Error, Result};
 use crate::grid::CellGrid;
-use crate::insert;
 use crate::particles::Particles;
 use crate::plan::Plan;
 use crate::relax;
@@ -38,7 +37,12 @@ pub(super) fn run_relaxation(
         fraction,
         relax::bytes_per_sphere(scene.sizes.is_mono()),
         &mut trace,
-        |plan, params| Ok(insert::insert(plan, params)),
+        |plan, params| {
+            relax_insert(scene, target, plan, params, comm, |line| {
+                progress.say(|| line)
+            })
+            .map(|(particles, _)| particles)
+        },
     )?;
     reduce_to_target(
         scene,

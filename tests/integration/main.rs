@@ -19,3 +19,4 @@ mod resume;
 mod sieve;
 mod signals;
 mod slurm;
+mod wide;
