@@ -16,9 +16,10 @@
 //! data) changes nothing but the time.
 //!
 //! A re-bin (new store order) or a new growth factor invalidates the
-//! lists; so does a build that would hold more than [`MAX_PER_SPHERE`]
-//! entries per owned sphere on average (the kernel then runs without them
-//! until the next re-bin), which bounds their memory.
+//! lists. A row of cells holds at most [`MAX_PER_SPHERE`] entries per
+//! sphere (and [`ROW_ROOM`]), which bounds their memory: a row whose lists
+//! do not fit finds its candidates by the exact test in the passes that
+//! reuse the others' lists.
 
 use super::*;
 
@@ -29,29 +30,39 @@ pub(super) const SKIN: f64 = 0.2;
 /// 2-byte count): beyond it the lists are not kept.
 pub const MAX_PER_SPHERE: f64 = 9.5;
 
-/// Bytes the lists may hold per owned sphere (see
-/// [`crate::relax::bytes_per_sphere`]).
+/// Bytes the lists may hold per owned sphere, the rows' extra room aside
+/// (see [`crate::relax::bytes_per_sphere`]).
 pub const BYTES_PER_SPHERE: f64 = 4.0 * MAX_PER_SPHERE + 2.0;
 
-/// The candidates of the particles of one row of owned cells.
-#[derive(Clone, Default)]
-pub(super) struct RowList {
-    /// Candidates per particle of the row, in store order.
-    pub(super) counts: Vec<u16>,
-    /// The candidates, particle after particle.
-    pub(super) entries: Vec<u32>,
+/// Entries each row of cells may hold beyond its share of the budget (one
+/// particle's candidates are written before they are counted).
+pub(super) const ROW_ROOM: usize = 128;
+
+/// The entries a row of `members` particles may hold.
+pub(super) fn row_room(members: usize) -> usize {
+    (MAX_PER_SPHERE * members as f64).ceil() as usize + ROW_ROOM
 }
 
-/// The lists of every row of owned cells, and what they were built for.
+/// The lists of every owned particle, and what they were built for: one
+/// buffer of entries (each row of cells its own stretch of it, at the
+/// budget, so nothing grows or moves while the rows are built in
+/// parallel) and one count per owned particle.
 #[derive(Clone, Default)]
 pub(crate) struct Lists {
-    pub(super) rows: Vec<RowList>,
+    /// The candidates, particle after particle within each row's stretch.
+    pub(super) entries: Vec<u32>,
+    /// Candidates per owned particle, in store order.
+    pub(super) counts: Vec<u16>,
     /// The lists hold every candidate within `(1 + SKIN)` contacts of the
     /// reference centres (the single-precision columns).
     pub(super) valid: bool,
     /// Growth factor they were built at.
     pub(super) scale: f64,
-    /// A build overflowed the budget: none until the next re-bin.
+    /// Per row of cells: its lists fit its stretch at the last build (a
+    /// row that did not fit finds its candidates by the exact test in the
+    /// passes that reuse the others).
+    pub(super) row_ok: Vec<bool>,
+    /// Every row overflowed at a build: none until the next re-bin.
     pub(super) refused: bool,
     /// Never build lists (the test that they change no bit).
     pub(crate) disabled: bool,
@@ -67,6 +78,21 @@ impl Lists {
             disabled: self.disabled,
             ..Lists::default()
         };
+    }
+
+    /// Room for a build: `entries` slots and `owned` counts (allocated once
+    /// between re-bins). Fallible.
+    pub(super) fn prepare(&mut self, entries: usize, owned: usize) -> crate::Result<()> {
+        self.valid = false;
+        if self.entries.len() != entries {
+            self.entries = Vec::new();
+            self.entries = crate::error::try_filled(entries, 0u32, "relaxation (candidate lists)")?;
+        }
+        if self.counts.len() != owned {
+            self.counts = Vec::new();
+            self.counts = crate::error::try_filled(owned, 0u16, "relaxation (candidate lists)")?;
+        }
+        Ok(())
     }
 
     /// Whether the lists may replace the prefilter for `law`: built at its
@@ -106,17 +132,16 @@ impl Lists {
         worst < allowed * allowed
     }
 
-    /// Takes the rows' lists of a build, or refuses them when they hold
-    /// more than the budget for `owned` spheres.
-    pub(super) fn accept(&mut self, owned: usize, scale: f64) {
-        let entries: usize = self.rows.iter().map(|r| r.entries.len()).sum();
-        let overflow = self.rows.iter().any(|r| r.counts.contains(&u16::MAX));
-        if overflow || entries as f64 > MAX_PER_SPHERE * owned.max(1) as f64 {
-            self.clear();
-            self.refused = true;
-        } else {
+    /// Ends a build: `row_ok` tells which rows fit their stretch. Refused
+    /// (until the next re-bin) when none did.
+    pub(super) fn accept(&mut self, row_ok: Vec<bool>, scale: f64) {
+        if row_ok.iter().any(|&ok| ok) {
+            self.row_ok = row_ok;
             self.valid = true;
             self.scale = scale;
+        } else {
+            self.clear();
+            self.refused = true;
         }
     }
 }

@@ -200,8 +200,8 @@ fn forces_with<const MONO: bool>(
     let o = work.owned.start;
     let items = rows(plan, particles);
     if mode == Mode::Build {
-        work.lists.valid = false;
-        work.lists.rows.resize_with(items.len(), Default::default);
+        let room: usize = items.iter().map(|(_, m)| lists::row_room(m.len())).sum();
+        work.lists.prepare(room, work.owned.len())?;
     }
     // The force slice of every item (consecutive, covering the owned range).
     let mut slices = Vec::with_capacity(items.len());
@@ -228,32 +228,60 @@ fn forces_with<const MONO: bool>(
         o,
         seed,
         r_mono,
-        mode,
     };
-    let mut no_lists: Vec<lists::RowList> = Vec::new();
-    let row_lists = match mode {
-        Mode::Plain => {
-            no_lists.resize_with(items.len(), Default::default);
-            &mut no_lists
+    // Each row's stretch of the lists (empty without them).
+    let mut stretches: Vec<(&mut [u32], &mut [u16])> = Vec::with_capacity(items.len());
+    {
+        let with_lists = mode != Mode::Plain;
+        let mut entries: &mut [u32] = &mut work.lists.entries;
+        let mut counts: &mut [u16] = &mut work.lists.counts;
+        for (_, members) in &items {
+            let (e, c) = if with_lists {
+                (lists::row_room(members.len()), members.len())
+            } else {
+                (0, 0)
+            };
+            let (e_head, e_tail) = std::mem::take(&mut entries).split_at_mut(e);
+            let (c_head, c_tail) = std::mem::take(&mut counts).split_at_mut(c);
+            stretches.push((e_head, c_head));
+            entries = e_tail;
+            counts = c_tail;
         }
-        _ => &mut work.lists.rows,
+    }
+    let row_ok = match mode {
+        Mode::Reuse => std::mem::take(&mut work.lists.row_ok),
+        _ => vec![true; items.len()],
     };
-    let stats = items
+    let results: Vec<(Overlaps, bool)> = items
         .into_par_iter()
         .zip(slices)
-        .zip(row_lists.par_iter_mut())
-        .map_init(Vec::new, |hits, (((cells, members), out), list)| {
+        .zip(stretches)
+        .zip(row_ok.par_iter())
+        .map_init(Vec::new, |hits, ((((cells, members), out), list), &ok)| {
+            // A row whose lists did not fit: the exact test this time.
+            let mode = if mode == Mode::Reuse && !ok {
+                Mode::Exact
+            } else {
+                mode
+            };
             #[cfg(target_arch = "x86_64")]
             if avx2 {
                 // SAFETY: the CPU has AVX2. (Same bits as the portable
                 // path: no fused operations, IEEE sqrt and division.)
-                return unsafe { row.run_avx2::<MONO>(hits, list, cells, members, out) };
+                return unsafe { row.run_avx2::<MONO>(mode, hits, list, cells, members, out) };
             }
-            row.run::<MONO>(hits, list, cells, members, out)
+            row.run::<MONO>(mode, hits, list, cells, members, out)
         })
-        .reduce(Overlaps::default, Overlaps::merge);
-    if mode == Mode::Build {
-        work.lists.accept(work.owned.len(), law.scale);
+        .collect();
+    let stats = results
+        .iter()
+        .fold(Overlaps::default(), |a, b| a.merge(b.0));
+    match mode {
+        Mode::Build => work
+            .lists
+            .accept(results.iter().map(|r| !r.1).collect(), law.scale),
+        Mode::Reuse => work.lists.row_ok = row_ok,
+        _ => {}
     }
     Ok(stats)
 }
@@ -267,6 +295,9 @@ enum Mode {
     Build,
     /// The lists of an earlier pass.
     Reuse,
+    /// The exact test on the current centres (a row whose lists did not
+    /// fit, in a pass that reuses the others').
+    Exact,
 }
 
 /// What the force kernel of one row of cells reads.
@@ -280,58 +311,59 @@ struct Row<'a> {
     o: usize,
     seed: u64,
     r_mono: f64,
-    mode: Mode,
 }
 
 impl Row<'_> {
     /// [`Row::run`] compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn run_avx2<const MONO: bool>(
         &self,
+        mode: Mode,
         hits: &mut Vec<u32>,
-        list: &mut lists::RowList,
+        list: (&mut [u32], &mut [u16]),
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
-    ) -> Overlaps {
-        self.run::<MONO>(hits, list, cells, members, out)
+    ) -> (Overlaps, bool) {
+        self.run::<MONO>(mode, hits, list, cells, members, out)
     }
 
     /// Forces on the particles of the row `cells` (store range `members`)
-    /// into `out`. `hits`: scratch; `list`: the row's candidate lists
-    /// (read, or rebuilt, by the pass's mode).
+    /// into `out`. `hits`: scratch; `list`: the row's stretch of the
+    /// candidate lists, entries and counts (read, or rebuilt, by the pass's
+    /// mode). Also returns whether a build overflowed the stretch.
     #[inline(always)]
     fn run<const MONO: bool>(
         &self,
+        mode: Mode,
         hits: &mut Vec<u32>,
-        list: &mut lists::RowList,
+        list: (&mut [u32], &mut [u16]),
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
-    ) -> Overlaps {
+    ) -> (Overlaps, bool) {
+        let (entries, counts) = list;
+        let mut overflow = false;
         let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.exact.pos);
         let mut stats = Overlaps::default();
         let near = Neighbourhood::of_row(plan, cells.start);
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
         let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
-        if self.mode == Mode::Build {
-            list.counts.clear();
-            list.entries.clear();
-        }
-        let mut at = 0; // the next particle's first entry in `list`
+        let mut at = 0; // the next particle's first entry in `entries`
         for (k, c) in cells.enumerate() {
             cc[d] = k;
             let folded = near_face(&plan.grid, cc);
-            let runs = match self.mode {
+            let runs = match mode {
                 Mode::Reuse => None,
                 _ => Some(near.runs(plan, particles, k)),
             };
             let room = runs.map_or(0, |r| {
                 r.as_slice().iter().map(|&(lo, hi)| hi - lo).sum::<usize>() + 8
             });
-            if self.mode == Mode::Plain && hits.len() < room {
+            if mode != Mode::Reuse && hits.len() < room {
                 hits.resize(room, 0);
             }
             for i in particles.cell(c) {
@@ -339,6 +371,7 @@ impl Row<'_> {
                 let mass = || 1.0 / super::fire::mass(r0, law.r_min);
                 let (ri, inv_m) = (r0 * law.scale, if MONO { inv_m_mono } else { mass() });
                 let (e, s) = (self.exact, self.single);
+                let runs_here = || runs.as_ref().expect("runs").as_slice();
                 macro_rules! find {
                     ($fold:literal, $widen:expr, $into:expr) => {
                         law.candidates::<MONO, $fold>(
@@ -353,7 +386,7 @@ impl Row<'_> {
                         )
                     };
                 }
-                let found: &[u32] = match self.mode {
+                let found: &[u32] = match mode {
                     Mode::Plain => {
                         let n = if folded {
                             find!(true, 0.0, hits)
@@ -362,23 +395,40 @@ impl Row<'_> {
                         };
                         &hits[..n]
                     }
-                    Mode::Build => {
-                        let start = list.entries.len();
-                        list.entries.resize(start + room, 0);
-                        let into = &mut list.entries[start..];
+                    Mode::Build if !overflow && at + room <= entries.len() => {
+                        let into = &mut entries[at..];
                         let n = if folded {
                             find!(true, lists::SKIN, into)
                         } else {
                             find!(false, lists::SKIN, into)
                         };
-                        list.entries.truncate(start + n);
-                        list.counts.push(n.min(u16::MAX as usize) as u16);
-                        &list.entries[start..]
+                        overflow |= n > u16::MAX as usize;
+                        counts[i - members.start] = n.min(u16::MAX as usize) as u16;
+                        at += n;
+                        &entries[at - n..at]
+                    }
+                    Mode::Build => {
+                        // Beyond the row's stretch: no lists this time.
+                        overflow = true;
+                        let n = if folded {
+                            find!(true, lists::SKIN, hits)
+                        } else {
+                            find!(false, lists::SKIN, hits)
+                        };
+                        &hits[..n]
+                    }
+                    Mode::Exact => {
+                        let n = if folded {
+                            law.hits_scalar::<MONO, true>(e, runs_here(), i, pos[i], ri, hits)
+                        } else {
+                            law.hits_scalar::<MONO, false>(e, runs_here(), i, pos[i], ri, hits)
+                        };
+                        &hits[..n]
                     }
                     Mode::Reuse => {
-                        let n = list.counts[i - members.start] as usize;
+                        let n = counts[i - members.start] as usize;
                         at += n;
-                        &list.entries[at - n..at]
+                        &entries[at - n..at]
                     }
                 };
                 let (mut acc, worst, ends, coincident) =
@@ -395,10 +445,6 @@ impl Row<'_> {
                 stats.max_vel2 = stats.max_vel2.max(t[2]);
             }
         }
-        if self.mode == Mode::Build {
-            list.entries.shrink_to_fit();
-            list.counts.shrink_to_fit();
-        }
-        stats
+        (stats, overflow)
     }
 }
