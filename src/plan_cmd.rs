@@ -31,9 +31,10 @@ pub const GREEDY_NS_PER_CANDIDATE: f64 = 300.0;
 pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 2900.0;
 /// Priority, ns per candidate per core (`stages/priority`, 1e5 candidates).
 pub const PRIORITY_NS_PER_CANDIDATE: f64 = 2200.0;
-/// Relaxation, ns per sphere and iteration per core (`cargo bench --bench
-/// relax`; README tables).
-pub const RELAX_NS_PER_SPHERE_ITERATION: f64 = 100.0;
+/// Relaxation, ns per sphere and iteration per core: the user time of the
+/// README's 10^6 run (102.7-118.8 s for 223 iterations of 1 018 715
+/// spheres on 2 loaded cores, 2026-12-18).
+pub const RELAX_NS_PER_SPHERE_ITERATION: f64 = 450.0;
 
 /// Bytes a halo message carries per candidate: its state byte.
 const DELETION_HALO_BYTES_PER_CANDIDATE: f64 = 1.0;
