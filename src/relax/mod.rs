@@ -249,6 +249,22 @@ struct Work {
     lists: forces::Lists,
 }
 
+impl Work {
+    /// The working state of the owned range `owned` with velocities `vel`
+    /// (the centres are taken from the store at the first re-bin; forces,
+    /// columns and lists are made by the first force pass).
+    fn new(owned: Range<usize>, vel: Vec<[f32; 3]>) -> Self {
+        Work {
+            pos: Vec::new(),
+            owned,
+            vel,
+            force: Vec::new(),
+            single: forces::Single::default(),
+            lists: forces::Lists::default(),
+        }
+    }
+}
+
 /// Bytes relaxation holds per owned sphere at its peak, without the halos,
 /// plus what the allocator and the small columns add (12; measured: 93-95
 /// bytes per sphere above the process's base for 6e5 and 1e6 monodisperse
@@ -343,14 +359,7 @@ pub fn relax_with(
     let schedule = growth::Schedule::new(params.growth_steps, packing_fraction);
     let geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
     large_blocks_mapped();
-    let mut work = Work {
-        pos: Vec::new(),
-        owned: owned.clone(),
-        vel: Vec::new(),
-        force: Vec::new(),
-        single: forces::Single::default(),
-        lists: forces::Lists::default(),
-    };
+    let mut work = Work::new(owned.clone(), Vec::new());
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
@@ -391,14 +400,7 @@ pub fn resume(
     let mut geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
     geo.scale = state.scale;
     large_blocks_mapped();
-    let mut work = Work {
-        pos: Vec::new(),
-        owned: particles.owned(plan),
-        vel: velocity,
-        force: Vec::new(),
-        single: forces::Single::default(),
-        lists: forces::Lists::default(),
-    };
+    let mut work = Work::new(particles.owned(plan), velocity);
     // The checkpoint's store is canonical: this re-bin only builds the
     // halos (and moves nothing).
     migrate::rebin(plan, comm, particles, &mut work)?;
@@ -511,19 +513,9 @@ pub mod bench {
         /// forces.
         pub fn new(plan: &Plan, comm: &dyn Comm, mut particles: Particles, seed: u64) -> Self {
             let owned = particles.owned(plan);
-            let (lo, hi) = owned.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), i| {
-                let r = particles.r(i);
-                (lo.min(r), hi.max(r))
-            });
+            let (lo, hi) = radius_range(plan, comm, &particles);
             let geo = Geometry::new(plan, lo, hi, 1.0);
-            let mut work = Work {
-                pos: Vec::new(),
-                owned: owned.clone(),
-                vel: vec![[0.0; 3]; owned.len()],
-                force: Vec::new(),
-                single: forces::Single::default(),
-                lists: forces::Lists::default(),
-            };
+            let mut work = Work::new(owned.clone(), vec![[0.0; 3]; owned.len()]);
             migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
             let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
             Relaxing {

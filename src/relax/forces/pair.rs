@@ -133,16 +133,7 @@ impl PairLaw {
         ri: f64,
     ) -> ([f64; 3], f64, u64, bool) {
         let inflate = self.inflate;
-        let delta = |q: usize| {
-            let pq = exact.pos[q];
-            let mut d = [pi[0] - pq[0], pi[1] - pq[1], pi[2] - pq[2]];
-            if FOLD {
-                for (k, x) in d.iter_mut().enumerate() {
-                    *x = self.image.fold(k, *x);
-                }
-            }
-            d
-        };
+        let delta = |q: usize| self.delta::<FOLD>(exact, q, pi);
         let contact_mono = 2.0 * ri * inflate;
         let mut acc = [0.0f64; 3];
         let mut nearest = f64::INFINITY;
@@ -320,9 +311,10 @@ impl PairLaw {
         n
     }
 
-    /// The squared separation of the particle at `pi` from candidate `q`.
+    /// The separation of the particle at `pi` from candidate `q` (folded
+    /// to the minimum image when `FOLD`).
     #[inline(always)]
-    pub(super) fn d2<const FOLD: bool>(&self, exact: Exact, q: usize, pi: [f64; 3]) -> f64 {
+    pub(super) fn delta<const FOLD: bool>(&self, exact: Exact, q: usize, pi: [f64; 3]) -> [f64; 3] {
         let pq = exact.pos[q];
         let mut d = [pi[0] - pq[0], pi[1] - pq[1], pi[2] - pq[2]];
         if FOLD {
@@ -330,6 +322,13 @@ impl PairLaw {
                 *x = self.image.fold(k, *x);
             }
         }
+        d
+    }
+
+    /// The squared separation of the particle at `pi` from candidate `q`.
+    #[inline(always)]
+    pub(super) fn d2<const FOLD: bool>(&self, exact: Exact, q: usize, pi: [f64; 3]) -> f64 {
+        let d = self.delta::<FOLD>(exact, q, pi);
         d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     }
 
