@@ -13,7 +13,13 @@ mod mpi_impl;
 
 pub use local::Local;
 #[cfg(feature = "mpi")]
-pub use mpi_impl::{Mpi, MpiUniverse};
+pub use mpi_impl::{Mpi, MpiUniverse, RawCommunicator};
+
+/// Without the `mpi` feature there is no communicator to hand out, so the
+/// handle has no values and [`Comm::raw_communicator`] is always `None`.
+#[cfg(not(feature = "mpi"))]
+#[derive(Debug, Clone, Copy)]
+pub enum RawCommunicator {}
 
 /// Messages exchanged with the two slab neighbours in one call.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
@@ -75,9 +81,14 @@ pub trait Comm: Sync {
         upper: Option<usize>,
         outgoing: NeighbourMessages,
     ) -> NeighbourMessages;
-    /// Hands the parallel-file settings to an HDF5 file-access builder when
-    /// the ranks write one file together; a single process does nothing.
-    fn configure_file_access(&self, _builder: &mut hdf5::plist::FileAccessBuilder) {}
+    /// The ranks' communicator as the MPI library's own handle, when they
+    /// share file I/O ([`Comm::parallel_io`]): what a parallel I/O library
+    /// opens one file for all ranks with. `None` for a single process. The
+    /// handle stays this `Comm`'s (valid while it is); a library that keeps
+    /// it duplicates it. Not collective.
+    fn raw_communicator(&self) -> Option<RawCommunicator> {
+        None
+    }
     /// True when file I/O is shared by several processes (collective transfers).
     fn parallel_io(&self) -> bool {
         false

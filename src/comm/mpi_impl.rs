@@ -21,6 +21,10 @@ use mpi::{Tag, Threading};
 
 use super::{Comm, NeighbourMessages};
 
+/// The MPI library's communicator handle (`MPI_Comm`, from rsmpi's
+/// `mpi-sys`), as [`Comm::raw_communicator`] hands it out.
+pub type RawCommunicator = mpi::ffi::MPI_Comm;
+
 /// Length header of the message a rank sends to its *upper* neighbour.
 const TAG_LEN_UP: Tag = 101;
 /// Length header of the message a rank sends to its *lower* neighbour.
@@ -37,8 +41,8 @@ const TAG_DATA_DOWN: Tag = 202;
 const CHUNK: usize = 1 << 30;
 
 /// The MPI environment. Create one at the start of `main` and keep it alive
-/// until every [`Mpi`] (and every HDF5 file opened through one) is gone;
-/// dropping it finalises MPI.
+/// until every [`Mpi`] (and every file opened in parallel through its
+/// [`Comm::raw_communicator`]) is gone; dropping it finalises MPI.
 pub struct MpiUniverse {
     universe: Universe,
     threading: Threading,
@@ -301,14 +305,9 @@ impl Comm for Mpi {
         incoming
     }
 
-    fn configure_file_access(&self, builder: &mut hdf5::plist::FileAccessBuilder) {
-        // One rank writes with HDF5's default (serial) driver, like `Local`.
-        if self.parallel_io() {
-            // rsmpi's `MPI_Comm` and hdf5-metno's are the same `mpi_sys`
-            // type (one mpi-sys 0.2 in the build), so no cast is needed. HDF5
-            // duplicates the communicator; the world handle stays ours.
-            builder.mpio(self.comm().as_raw(), None);
-        }
+    fn raw_communicator(&self) -> Option<RawCommunicator> {
+        // One rank writes serially, like `Local`.
+        self.parallel_io().then(|| self.comm().as_raw())
     }
 
     fn parallel_io(&self) -> bool {

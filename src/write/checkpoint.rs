@@ -36,8 +36,8 @@ use hdf5::File;
 use super::signals::Cleanup;
 use super::transfer::Transfer;
 use super::{
-    array_attr, column, scalar_attr, stage_names, str_attr, temporary_path, write_diagnostics,
-    Layout, Stages, BLOCK_ROWS,
+    agree_with_root, array_attr, column, root_seconds, scalar_attr, stage_names, str_attr,
+    sync_file, temporary_path, write_diagnostics, write_temporary, Layout, Stages,
 };
 use crate::comm::Comm;
 use crate::error::{Error, Result};
@@ -105,38 +105,17 @@ pub fn write_checkpoint(
     }
     let tmp = temporary_path(path)?;
     let cleanup = Cleanup::install([&tmp, &tmp], [&tmp, &tmp]);
-    let layout = Layout {
-        total: comm.sum_u64(n as u64),
-        offset: comm.exclusive_scan_u64(n as u64),
-        local: n,
-        blocks: comm.max_u64((n as u64).div_ceil(BLOCK_ROWS as u64)) as usize,
-        root: comm.rank() == 0,
-        collective: comm.parallel_io(),
-    };
-    let root = comm.rank() == 0;
+    let layout = Layout::new(comm, n);
     let stages = Stages {
         names: stage_names(&record.trace),
-        // Rank 0's clock, bit for bit: the others add zero.
-        seconds: record
-            .trace
-            .stages
-            .iter()
-            .map(|s| f64::from_bits(comm.sum_u64(if root { s.seconds.to_bits() } else { 0 })))
-            .collect(),
+        seconds: root_seconds(comm, &record.trace),
     };
-    let written = write_file(&tmp, comm, &layout, rows, record, &stages);
-    if comm.any(written.is_err()) {
-        if root {
-            let _ = fs::remove_file(&tmp);
-        }
-        return Err(fail(match written {
-            Err(e) => format!("HDF5: {e}"),
-            Ok(()) => "the checkpoint write failed on another rank".into(),
-        }));
-    }
-    let renamed = if root {
-        fs::File::open(&tmp)
-            .and_then(|f| f.sync_all())
+    write_temporary(&tmp, comm, &layout, "checkpoint write", |file| {
+        fill(file, &layout, rows, record, &stages)
+    })
+    .map_err(fail)?;
+    let renamed = if layout.root {
+        sync_file(&tmp)
             .and_then(|()| fs::rename(&tmp, path))
             .map_err(|e| {
                 let _ = fs::remove_file(&tmp);
@@ -146,32 +125,20 @@ pub fn write_checkpoint(
         Ok(())
     };
     drop(cleanup);
-    if comm.any(renamed.is_err()) {
-        return Err(fail(renamed.err().unwrap_or_else(|| {
-            "rank 0 could not rename the checkpoint".into()
-        })));
-    }
-    Ok(())
+    agree_with_root(comm, renamed, || {
+        "rank 0 could not rename the checkpoint".into()
+    })
+    .map_err(fail)
 }
 
-fn write_file(
-    tmp: &Path,
-    comm: &dyn Comm,
+/// Fills the checkpoint file: rows, diagnostics and record. Collective.
+fn fill(
+    file: &File,
     layout: &Layout,
     rows: &CheckpointRows,
     record: &CheckpointRecord,
     stages: &Stages,
 ) -> hdf5::Result<()> {
-    let file = if layout.collective {
-        File::with_options()
-            .with_fapl(|p| {
-                comm.configure_file_access(p);
-                p
-            })
-            .create(tmp)?
-    } else {
-        File::create(tmp)?
-    };
     let xfer = Transfer::new(layout.collective)?;
     let n = layout.total as usize;
     // Every handle is closed before the file (MPI-IO refuses to close a
@@ -202,15 +169,15 @@ fn write_file(
         let ds = column::<u64>(&group, "plane_count", &[rows.planes])?;
         xfer.write_rows(&ds, rows.first_plane as u64, rows.plane_counts, 1)?;
     }
-    write_diagnostics(&file, &xfer, layout, &record.trace, stages)?;
-    str_attr(&file, "format", CHECKPOINT_FORMAT)?;
-    str_attr(&file, "packgen_version", &record.packgen_version)?;
-    str_attr(&file, "scene", &record.scene)?;
-    array_attr(&file, "stage_seconds", &stages.seconds)?;
+    write_diagnostics(file, &xfer, layout, &record.trace, stages)?;
+    str_attr(file, "format", CHECKPOINT_FORMAT)?;
+    str_attr(file, "packgen_version", &record.packgen_version)?;
+    str_attr(file, "scene", &record.scene)?;
+    array_attr(file, "stage_seconds", &stages.seconds)?;
     for (name, value) in &record.state {
-        scalar_attr(&file, &format!("state_{name}"), *value)?;
+        scalar_attr(file, &format!("state_{name}"), *value)?;
     }
-    file.close()
+    Ok(())
 }
 
 /// Reads the record of the checkpoint at `path` and the rows of `planes`

@@ -177,15 +177,7 @@ pub fn write_packing(
     // temporaries (see the `signals` module).
     let cleanup = Cleanup::install([&h5_tmp, &xmf_tmp], [path, &sidecar]);
 
-    let n = particles.position.len() as u64;
-    let layout = Layout {
-        total: comm.sum_u64(n),
-        offset: comm.exclusive_scan_u64(n),
-        local: particles.position.len(),
-        blocks: comm.max_u64(n.div_ceil(BLOCK_ROWS as u64)) as usize,
-        root: comm.rank() == 0,
-        collective: comm.parallel_io(),
-    };
+    let layout = Layout::new(comm, particles.position.len());
     if attrs.n_particles != layout.total {
         return Err(fail(format!(
             "n_particles is {} but the ranks hold {} particles",
@@ -198,18 +190,10 @@ pub fn write_packing(
         seconds,
     };
 
-    let written = write_hdf5(&h5_tmp, comm, &layout, particles, attrs, trace, &stages);
-    // Every rank has closed the file (or failed to); this is the barrier.
-    if comm.any(written.is_err()) {
-        if layout.root {
-            let _ = fs::remove_file(&h5_tmp);
-        }
-        comm.sum_u64(0);
-        return Err(fail(match written {
-            Err(e) => format!("HDF5: {e}"),
-            Ok(()) => "the write failed on another rank".into(),
-        }));
-    }
+    write_temporary(&h5_tmp, comm, &layout, "write", |file| {
+        fill(file, &layout, particles, attrs, trace, &stages)
+    })
+    .map_err(fail)?;
 
     let published = if layout.root {
         publish(path, &h5_tmp, &sidecar, &xmf_tmp, layout.total, &cleanup)
@@ -217,12 +201,82 @@ pub fn write_packing(
         Ok(())
     };
     // Also the barrier after the renames: no rank returns before the files exist.
-    if comm.any(published.is_err()) {
-        return Err(published
-            .err()
-            .unwrap_or_else(|| fail("rank 0 could not rename the output".into())));
+    agree_with_root(comm, published, || {
+        fail("rank 0 could not rename the output".into())
+    })
+}
+
+/// Every rank's copy of rank 0's outcome of a step only rank 0 takes (the
+/// others pass `Ok`): rank 0's error on rank 0, `elsewhere()` on the
+/// others. Collective, and a barrier: no rank returns before rank 0 is done.
+fn agree_with_root<E>(
+    comm: &dyn Comm,
+    outcome: std::result::Result<(), E>,
+    elsewhere: impl FnOnce() -> E,
+) -> std::result::Result<(), E> {
+    if comm.any(outcome.is_err()) {
+        return Err(outcome.err().unwrap_or_else(elsewhere));
     }
     Ok(())
+}
+
+/// Creates the HDF5 file `tmp` on every rank (shared through MPI-IO when
+/// the ranks share file I/O, see [`create_file`]), fills it with `fill` and
+/// closes it. Collective; every rank returns the same `Ok` or `Err`: if any
+/// rank failed, rank 0 removes `tmp`, and no rank returns before that. The
+/// error is the rank's own HDF5 error, or, where this rank succeeded, that
+/// the `what` failed on another rank.
+fn write_temporary(
+    tmp: &Path,
+    comm: &dyn Comm,
+    layout: &Layout,
+    what: &str,
+    fill: impl FnOnce(&File) -> hdf5::Result<()>,
+) -> std::result::Result<(), String> {
+    let written = create_file(tmp, comm).and_then(|file| {
+        fill(&file)?;
+        // Every handle inside the file is closed by now; report a failing
+        // close (the last flush) instead of ignoring it in a drop.
+        file.close()
+    });
+    // Every rank has closed the file (or failed to); this is the barrier.
+    if comm.any(written.is_err()) {
+        if layout.root {
+            let _ = fs::remove_file(tmp);
+        }
+        comm.sum_u64(0);
+        return Err(match written {
+            Err(e) => format!("HDF5: {e}"),
+            Ok(()) => format!("the {what} failed on another rank"),
+        });
+    }
+    Ok(())
+}
+
+/// Creates (truncates) the HDF5 file at `path`: on every rank together,
+/// with HDF5's MPI-IO driver over the ranks' communicator, when the ranks
+/// share file I/O; else with plain serial HDF5. Collective.
+fn create_file(path: &Path, comm: &dyn Comm) -> hdf5::Result<File> {
+    match comm.raw_communicator() {
+        None => File::create(path),
+        // Without the `mpi` feature, `RawCommunicator` has no values and
+        // HDF5 has no MPI-IO driver: this arm is then neither possible nor
+        // compiled. With it, `RawCommunicator` is `MPI_Comm` of the one
+        // `mpi-sys` crate in the build, the type hdf5-metno's `mpio` takes,
+        // so no cast is needed. HDF5 duplicates the communicator; the
+        // handle stays the `Comm`'s.
+        #[cfg(feature = "mpi")]
+        Some(raw) => File::with_options()
+            .with_fapl(|p| p.mpio(raw, None))
+            .create(path),
+    }
+}
+
+/// Flushes the closed file at `path` to disk. HDF5 does not on close; a
+/// caller does it before a rename makes the file visible, so that a crash
+/// cannot leave a renamed but partial file.
+fn sync_file(path: &Path) -> std::io::Result<()> {
+    fs::File::open(path).and_then(|f| f.sync_all())
 }
 
 /// Where this rank's rows go, and how many transfer calls every rank makes.
@@ -240,6 +294,20 @@ struct Layout {
 }
 
 impl Layout {
+    /// The layout of `local` rows on this rank, after the lower ranks' rows.
+    /// Collective.
+    fn new(comm: &dyn Comm, local: usize) -> Layout {
+        let n = local as u64;
+        Layout {
+            total: comm.sum_u64(n),
+            offset: comm.exclusive_scan_u64(n),
+            local,
+            blocks: comm.max_u64(n.div_ceil(BLOCK_ROWS as u64)) as usize,
+            root: comm.rank() == 0,
+            collective: comm.parallel_io(),
+        }
+    }
+
     /// This rank's rows in block `b`: a range of local row indices (empty
     /// once this rank has written all its rows).
     fn block(&self, b: usize) -> std::ops::Range<usize> {
@@ -318,13 +386,19 @@ fn agree_on_metadata(
     if differs(h.finish()) {
         return Err("the ranks passed different file attributes or traces".into());
     }
+    Ok(root_seconds(comm, trace))
+}
+
+/// The stage times of `trace` by rank 0's clock (each rank measured its
+/// own). Collective.
+fn root_seconds(comm: &dyn Comm, trace: &RunTrace) -> Vec<f64> {
     // Rank 0's value, bit for bit: the others add zero.
     let root = comm.rank() == 0;
-    Ok(trace
+    trace
         .stages
         .iter()
         .map(|s| f64::from_bits(comm.sum_u64(if root { s.seconds.to_bits() } else { 0 })))
-        .collect())
+        .collect()
 }
 
 /// Dataset and attribute names for the trace's stages: `/` and `,` become
@@ -351,32 +425,8 @@ fn stage_names(trace: &RunTrace) -> Vec<String> {
     names
 }
 
-/// Creates and fills the HDF5 file at `tmp`, then closes it. Collective.
-fn write_hdf5(
-    tmp: &Path,
-    comm: &dyn Comm,
-    layout: &Layout,
-    particles: &LocalParticles,
-    attrs: &FileAttributes,
-    trace: &RunTrace,
-    stages: &Stages,
-) -> hdf5::Result<()> {
-    let file = if layout.collective {
-        File::with_options()
-            .with_fapl(|p| {
-                comm.configure_file_access(p);
-                p
-            })
-            .create(tmp)?
-    } else {
-        File::create(tmp)?
-    };
-    fill(&file, layout, particles, attrs, trace, stages)?;
-    // Every handle inside the file is closed by now; report a failing close
-    // (the last flush) instead of ignoring it in a drop.
-    file.close()
-}
-
+/// Fills the packing file: particles, connectivity, diagnostics and
+/// attributes. Collective.
 fn fill(
     file: &File,
     layout: &Layout,
@@ -588,10 +638,7 @@ fn publish(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     let text = xdmf::render(&h5_name, n, Connectivity::for_count(n));
-    // HDF5 does not flush to disk on close; do it before the rename makes the
-    // file visible, so that a crash cannot leave a renamed but partial file.
-    let synced = fs::File::open(h5_tmp).and_then(|f| f.sync_all());
-    if let Err(e) = synced.and_then(|()| xdmf::write_file(xmf_tmp, &text)) {
+    if let Err(e) = sync_file(h5_tmp).and_then(|()| xdmf::write_file(xmf_tmp, &text)) {
         let _ = fs::remove_file(xmf_tmp);
         let _ = fs::remove_file(h5_tmp);
         return Err(fail(sidecar, "writing the XDMF sidecar", e));
