@@ -21,6 +21,7 @@ pub mod fault;
 pub mod ghost;
 pub mod grid;
 pub mod insert;
+pub mod levels;
 pub mod measure;
 pub mod particles;
 pub mod plan;

@@ -89,8 +89,30 @@ pub fn measure(
     comm: &dyn Comm,
     alive: impl Fn(usize) -> bool + Sync,
 ) -> Stats {
-    let (pairs, worst) = plan
-        .owned_cells()
+    let levels = crate::levels::Levels::of(plan, comm, p, &alive);
+    let (pairs, worst) = if levels.is_single() {
+        overlaps_single_grid(plan, p, &alive)
+    } else {
+        overlaps_on_levels(plan, p, &alive, &levels)
+    };
+    let (particles, packing_fraction) = measure_fraction(plan, p, comm, &alive);
+    Stats {
+        particles,
+        packing_fraction,
+        overlapping_pairs: comm.sum_u64(pairs),
+        max_overlap: comm.max_f64(worst),
+    }
+}
+
+/// Overlapping pairs (each once, from its lower id) and the largest
+/// relative overlap of the owned particles for which `alive` holds, from
+/// the 27 cells of the single grid.
+fn overlaps_single_grid(
+    plan: &Plan,
+    p: &Particles,
+    alive: &(impl Fn(usize) -> bool + Sync),
+) -> (u64, f64) {
+    plan.owned_cells()
         .into_par_iter()
         .map(|c| {
             let mut pairs = 0u64;
@@ -115,12 +137,53 @@ pub fn measure(
             }
             (pairs, worst)
         })
-        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)));
-    let (particles, packing_fraction) = measure_fraction(plan, p, comm, &alive);
-    Stats {
-        particles,
-        packing_fraction,
-        overlapping_pairs: comm.sum_u64(pairs),
-        max_overlap: comm.max_f64(worst),
+        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+}
+
+/// [`overlaps_single_grid`] through the levels of cells of a wide size
+/// distribution: each particle looks at every level within its own reach.
+fn overlaps_on_levels(
+    plan: &Plan,
+    p: &Particles,
+    alive: &(impl Fn(usize) -> bool + Sync),
+    levels: &crate::levels::Levels,
+) -> (u64, f64) {
+    let grids = (0..levels.len())
+        .map(|l| levels.grid(l, &plan.grid, 1.0))
+        .collect();
+    let mut index = crate::levels::Index::default();
+    if index.build(levels, grids, &p.position, |i| p.r(i)).is_err() {
+        // Too little memory for the index: the single grid's scan.
+        return overlaps_single_grid(plan, p, alive);
     }
+    let index = &index;
+    p.owned(plan)
+        .into_par_iter()
+        .with_min_len(1024)
+        .fold(
+            || (0u64, 0.0f64, Vec::new()),
+            |(mut pairs, mut worst, mut runs), i| {
+                if alive(i) {
+                    let ri = p.r(i);
+                    runs.clear();
+                    for l in 0..levels.len() {
+                        index.runs(l, &p.position[i], ri + levels.upper(l), &mut runs);
+                    }
+                    for j in runs.iter().flat_map(|&(lo, hi)| lo..hi) {
+                        let j = index.order[j] as usize;
+                        if p.id[j] <= p.id[i] || !alive(j) {
+                            continue;
+                        }
+                        let rel = relative_overlap(plan, p, i, j);
+                        if rel > 0.0 {
+                            pairs += 1;
+                            worst = worst.max(rel);
+                        }
+                    }
+                }
+                (pairs, worst, runs)
+            },
+        )
+        .map(|(pairs, worst, _)| (pairs, worst))
+        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
 }

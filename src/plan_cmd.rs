@@ -131,7 +131,7 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
     };
     let mono = scene.sizes.is_mono();
     let per_item = match relax_spheres {
-        Some(_) => crate::relax::bytes_per_sphere(mono),
+        Some(_) => crate::relax::bytes_per_sphere_of(&scene.sizes),
         None => run::deletion_bytes_per_candidate(mono),
     };
     let relax_check = relax_spheres.map(|expected| {

@@ -91,7 +91,7 @@ fn relaxation_memory_is_the_runs_check_figure() {
     let (expected, fraction) = run::relax_draw(&s, 0.5);
     let relax = run::relax_need(&s, expected * fraction / 0.5, 2);
     assert!(sizing.memory.bytes_per_rank >= relax.bytes_per_rank);
-    let per_sphere = crate::relax::bytes_per_sphere(true);
+    let per_sphere = crate::relax::bytes_per_sphere(true, false);
     assert!((sizing.memory.bytes_per_rank / (sizing.per_rank * per_sphere) - 1.0).abs() < 1e-9);
 }
 

@@ -101,6 +101,7 @@ pub(super) fn rebin(
     // rebuilds them (they are not part of the re-bin's peak).
     work.single.clear();
     work.lists.clear();
+    work.wide.clear();
     let grid = &plan.grid;
     let slab = grid.slab_axis();
     let planes = grid.planes();

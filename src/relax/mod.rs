@@ -247,6 +247,11 @@ struct Work {
     single: forces::Single,
     /// The kernel's candidate lists (owned particles; freed at a re-bin).
     lists: forces::Lists,
+    /// The levels of cells of a wide size distribution (`None`: the
+    /// single grid), the same on every rank.
+    levels: Option<crate::levels::Levels>,
+    /// The copies and index a pass with levels works on.
+    wide: forces::Wide,
 }
 
 impl Work {
@@ -261,6 +266,8 @@ impl Work {
             force: Vec::new(),
             single: forces::Single::default(),
             lists: forces::Lists::default(),
+            levels: None,
+            wide: forces::Wide::default(),
         }
     }
 }
@@ -271,16 +278,37 @@ impl Work {
 /// spheres before the candidate lists). The peak is the larger of a
 /// re-binning (the store's centres, ids and radii, velocities and forces,
 /// the new copy of the centres and the sort's order) and an iteration (the
-/// store, velocities and forces, the single-precision columns and the
-/// candidate lists at their budget). `mono`: one radius for all (no radius
-/// column).
-pub fn bytes_per_sphere(mono: bool) -> f64 {
+/// store, velocities and forces, and either the single-precision columns
+/// and the candidate lists at their budget, or, for a wide distribution on
+/// levels of cells, the level-ordered copies, index and lists). `mono`: one
+/// radius for all (no radius column); `wide`: radii that span more than a
+/// factor of two (levels of cells may be chosen).
+pub fn bytes_per_sphere(mono: bool, wide: bool) -> f64 {
     let radius = if mono { 0.0 } else { 8.0 };
     let store = 24.0 + 8.0 + radius;
     let rebin = store + (12.0 + 12.0) + 24.0 + 4.0;
     let single = 12.0 + radius / 2.0;
     let iterate = store + (12.0 + 12.0) + single + forces::LIST_BYTES_PER_SPHERE;
-    rebin.max(iterate) + 12.0
+    let levels = if wide && !mono {
+        store + (12.0 + 12.0) + forces::WIDE_BYTES_PER_SPHERE
+    } else {
+        0.0
+    };
+    rebin.max(iterate).max(levels) + 12.0
+}
+
+/// [`bytes_per_sphere`] for spheres of the size distribution `sizes`.
+pub fn bytes_per_sphere_of(sizes: &crate::psd::SizeDistribution) -> f64 {
+    bytes_per_sphere(
+        sizes.is_mono(),
+        may_use_levels(sizes.r_min(), sizes.r_max()),
+    )
+}
+
+/// Whether radii from `r_min` to `r_max` may be relaxed on levels of
+/// cells (they span more than one size class).
+pub fn may_use_levels(r_min: f64, r_max: f64) -> bool {
+    crate::levels::class_of(r_max, r_min) > 0
 }
 
 /// A vector of `n` copies of `value`, or an error naming `what` when the
@@ -337,7 +365,7 @@ pub fn relax_with(
     particles: &mut Particles,
     params: &RelaxParams,
     clock: &mut StageClock,
-    progress: impl FnMut(&str),
+    mut progress: impl FnMut(&str),
     checkpoint: Option<&checkpoint::Checkpointing>,
 ) -> crate::Result<RelaxOutcome> {
     let owned = particles.owned(plan);
@@ -360,6 +388,8 @@ pub fn relax_with(
     let geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
     large_blocks_mapped();
     let mut work = Work::new(owned.clone(), Vec::new());
+    work.levels = choose_levels(plan, comm, particles);
+    say_levels(&work, &mut progress);
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
@@ -385,7 +415,7 @@ pub fn resume(
     resumed: checkpoint::Resumed,
     params: &RelaxParams,
     clock: &mut StageClock,
-    progress: impl FnMut(&str),
+    mut progress: impl FnMut(&str),
     checkpoint: Option<&checkpoint::Checkpointing>,
 ) -> crate::Result<RelaxOutcome> {
     let checkpoint::Resumed {
@@ -401,6 +431,8 @@ pub fn resume(
     geo.scale = state.scale;
     large_blocks_mapped();
     let mut work = Work::new(particles.owned(plan), velocity);
+    work.levels = choose_levels(plan, comm, particles);
+    say_levels(&work, &mut progress);
     // The checkpoint's store is canonical: this re-bin only builds the
     // halos (and moves nothing).
     migrate::rebin(plan, comm, particles, &mut work)?;
@@ -419,6 +451,33 @@ pub fn resume(
     m.restore(&state);
     m.checkpoint_with(checkpoint);
     drive(m, schedule, params, Some(state.position))
+}
+
+/// The levels of cells for the radii of `particles` (the same on every
+/// rank), or `None` when the single grid is the better choice.
+/// Collective.
+fn choose_levels(
+    plan: &Plan,
+    comm: &dyn Comm,
+    particles: &Particles,
+) -> Option<crate::levels::Levels> {
+    let levels = crate::levels::Levels::of(plan, comm, particles, |_| true);
+    (!levels.is_single()).then_some(levels)
+}
+
+/// Tells which neighbour search the force kernel runs, when it is levels of
+/// cells.
+fn say_levels(work: &Work, progress: &mut impl FnMut(&str)) {
+    if let Some(levels) = &work.levels {
+        let tops: Vec<String> = (0..levels.len())
+            .map(|l| format!("{:.4}", levels.upper(l)))
+            .collect();
+        progress(&format!(
+            "neighbour search on {} levels of cells (largest radius of each: {})",
+            levels.len(),
+            tops.join(", ")
+        ));
+    }
 }
 
 /// The smallest and largest radius of the owned spheres (global).
@@ -516,6 +575,7 @@ pub mod bench {
             let (lo, hi) = radius_range(plan, comm, &particles);
             let geo = Geometry::new(plan, lo, hi, 1.0);
             let mut work = Work::new(owned.clone(), vec![[0.0; 3]; owned.len()]);
+            work.levels = choose_levels(plan, comm, &particles);
             migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
             let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
             Relaxing {
@@ -534,6 +594,27 @@ pub mod bench {
             self.work.lists.disabled = true;
             self.work.lists.clear();
             self
+        }
+
+        /// The same relaxation on the single grid (no levels of cells),
+        /// its forces recomputed: for the test that the levels find the
+        /// same pairs.
+        pub fn without_levels(mut self, plan: &Plan) -> Self {
+            self.work.levels = None;
+            self.work.wide.clear();
+            let (p, w, g) = (&self.particles, &mut self.work, &self.geo);
+            self.stats = forces::forces(plan, p, w, g, self.seed).unwrap();
+            self
+        }
+
+        /// Levels of cells the force kernel uses (1: the single grid).
+        pub fn levels(&self) -> usize {
+            self.work.levels.as_ref().map_or(1, |l| l.len())
+        }
+
+        /// Largest overlap and overlapping pair ends of the last force pass.
+        pub fn overlaps(&self) -> (f64, u64) {
+            (self.stats.max_overlap, self.stats.pair_ends)
         }
 
         /// Force passes so far that reused the candidate lists.

@@ -336,8 +336,15 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     // entries of 4 bytes and a 2-byte count), slack; a radius column (and
     // its single-precision copy) when they vary. A re-binning's (the new
     // centres and the order instead of the lists) is lower.
-    assert_eq!(bytes_per_sphere(true), 120.0);
-    assert_eq!(bytes_per_sphere(false), 132.0);
+    assert_eq!(bytes_per_sphere(true, false), 120.0);
+    assert_eq!(bytes_per_sphere(false, false), 132.0);
+    // On levels of cells: the store, velocity and force, the index (order,
+    // key, cell starts at 4 cells per sphere), the level-ordered copies
+    // (centre, radius, id, single-precision columns, force, position) and
+    // the lists (16 entries of 4 bytes and a 4-byte count), slack.
+    assert_eq!(bytes_per_sphere(false, true), 240.0);
+    assert_eq!(bytes_per_sphere(true, true), 120.0);
+    assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }
 
@@ -368,4 +375,68 @@ fn candidate_lists_change_no_bit() {
         );
         assert_eq!(b.passes_with_lists(), 0);
     }
+}
+
+/// A wide lognormal scene (radius ratio about 1:120, most of the volume in
+/// a few large spheres) in a periodic box: its force kernel runs on levels
+/// of cells.
+fn wide_scene() -> Setup {
+    place([0.0; 3], [3.0; 3], [true; 3], "lognormal:0.05,0.6", 0.6, 2)
+}
+
+#[test]
+fn levels_find_the_pairs_the_single_grid_finds() {
+    let s = wide_scene();
+    let a = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
+    assert!(
+        a.levels() > 1,
+        "the wide scene runs on {} level",
+        a.levels()
+    );
+    let b = a.clone().without_levels(&s.plan);
+    assert_eq!(b.levels(), 1);
+    let ((wa, ea), (wb, eb)) = (a.overlaps(), b.overlaps());
+    assert!(
+        ea > 1000,
+        "{ea} overlapping pair ends: too few to mean anything"
+    );
+    assert_eq!(ea, eb, "overlapping pair ends, levels vs single grid");
+    assert!(
+        (wa - wb).abs() <= 1e-12 * wb,
+        "largest overlap {wa} vs {wb}"
+    );
+    // The same forces up to the order of their sums: one step apart by
+    // rounding only.
+    let (mut a, mut b) = (a, b);
+    a.iteration(&s.plan, &Local);
+    b.iteration(&s.plan, &Local);
+    let worst = a
+        .positions()
+        .iter()
+        .zip(b.positions())
+        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "positions after one step differ by {worst}");
+}
+
+#[test]
+fn wide_candidate_lists_change_no_bit() {
+    let s = wide_scene();
+    let start = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
+    assert!(start.levels() > 1);
+    let (mut a, mut b) = (start.clone(), start.without_lists());
+    for it in 0..120 {
+        a.iteration(&s.plan, &Local);
+        b.iteration(&s.plan, &Local);
+        let bits = |r: &bench::Relaxing| -> Vec<[u64; 3]> {
+            r.positions().iter().map(|p| p.map(f64::to_bits)).collect()
+        };
+        assert!(bits(&a) == bits(&b), "iteration {it} differs");
+    }
+    assert!(
+        a.passes_with_lists() > 40,
+        "{} passes with lists",
+        a.passes_with_lists()
+    );
+    assert_eq!(b.passes_with_lists(), 0);
 }

@@ -35,7 +35,7 @@ pub(super) fn run_relaxation(
         progress,
         cell_diameter,
         fraction,
-        relax::bytes_per_sphere(scene.sizes.is_mono()),
+        relax::bytes_per_sphere_of(&scene.sizes),
         &mut trace,
         |plan, params| {
             relax_insert(scene, target, plan, params, comm, |line| {

@@ -172,7 +172,7 @@ pub fn check_memory_against(need: &MemoryNeed, avail: f64) -> Result<()> {
 /// The memory a relaxing scene's `spheres` need per rank at relaxation's own
 /// bytes per sphere.
 pub fn relax_need(scene: &Scene, spheres: f64, ranks: usize) -> MemoryNeed {
-    let per_sphere = relax::bytes_per_sphere(scene.sizes.is_mono());
+    let per_sphere = relax::bytes_per_sphere_of(&scene.sizes);
     MemoryNeed {
         bytes_per_rank: spheres / ranks as f64 * per_sphere,
         option: "target fraction (--target-fraction)",

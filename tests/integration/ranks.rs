@@ -251,6 +251,39 @@ fn relaxation_walled_poly_055_is_rank_and_thread_invariant() {
     );
 }
 
+/// A wide lognormal distribution (radius ratio about 1:120): relaxation's
+/// force kernel runs on levels of cells, whose candidates are found in
+/// each rank's own cells and summed in id order.
+#[test]
+fn relaxation_wide_lognormal_on_levels_is_rank_and_thread_invariant() {
+    let Some(mpirun) = mpirun("the relaxation (wide lognormal, levels) rank-invariance test")
+    else {
+        return;
+    };
+    let args = [
+        "--box",
+        "2.3,2.3,5.4",
+        "--periodic",
+        "xyz",
+        "--psd",
+        "lognormal:0.05,0.6",
+        "--target-fraction",
+        "0.55",
+    ];
+    let dir = tempdir();
+    let mut probe = args.to_vec();
+    probe.extend(["-o", "probe.h5"]);
+    let stderr = String::from_utf8_lossy(&ok(dir.path(), &probe).stderr).into_owned();
+    assert!(stderr.contains("levels of cells"), "{stderr}");
+    assert_rank_invariant(
+        &mpirun,
+        "periodic, lognormal 0.05/0.6, relaxation to 0.55 on levels of cells",
+        &args,
+        "1e-6",
+        &["relax"],
+    );
+}
+
 /// A distribution whose volume a few large spheres hold (1 % of radius
 /// 0.25 among radius 0.05): the first draw of seed 6 falls short of 0.5
 /// (0.4657), so an extra insertion round is drawn, from each cell's stream

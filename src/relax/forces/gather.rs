@@ -66,9 +66,26 @@ impl Single {
         origin: [f64; 3],
         scale: f64,
     ) -> crate::Result<()> {
+        let radii = match &particles.radius {
+            Radii::PerParticle(v) => Some(&v[..]),
+            Radii::Uniform(_) => None,
+        };
+        self.build_from(pos, radii, origin, scale)
+    }
+
+    /// The columns of `pos` and of the radii `radii` (when they vary)
+    /// scaled by `scale`, relative to `origin`. Fallible.
+    pub(super) fn build_from(
+        &mut self,
+        pos: &[[f64; 3]],
+        radii: Option<&[f64]>,
+        origin: [f64; 3],
+        scale: f64,
+    ) -> crate::Result<()> {
         let n = pos.len();
         let fill = |out: &mut Vec<f32>, f: &(dyn Fn(usize) -> f32 + Sync)| -> crate::Result<()> {
             if out.len() != n + 8 {
+                *out = Vec::new();
                 *out = crate::error::try_filled(
                     n + 8,
                     FAR32,
@@ -85,7 +102,7 @@ impl Single {
         fill(&mut self.x, &|i| (pos[i][0] - origin[0]) as f32)?;
         fill(&mut self.y, &|i| (pos[i][1] - origin[1]) as f32)?;
         fill(&mut self.z, &|i| (pos[i][2] - origin[2]) as f32)?;
-        if let Radii::PerParticle(v) = &particles.radius {
+        if let Some(v) = radii {
             fill(&mut self.r, &|i| (v[i] * scale) as f32)?;
         }
         Ok(())

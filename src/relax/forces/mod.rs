@@ -24,6 +24,7 @@ use rayon::prelude::*;
 use std::ops::Range;
 
 mod gather;
+mod levels;
 mod lists;
 mod pair;
 #[cfg(test)]
@@ -31,6 +32,8 @@ mod tests;
 
 pub(super) use gather::Single;
 use gather::*;
+pub(crate) use levels::Wide;
+pub use levels::BYTES_PER_SPHERE as WIDE_BYTES_PER_SPHERE;
 pub(crate) use lists::Lists;
 pub use lists::BYTES_PER_SPHERE as LIST_BYTES_PER_SPHERE;
 use pair::*;
@@ -152,6 +155,11 @@ pub(super) fn forces(
     geo: &Geometry,
     seed: u64,
 ) -> crate::Result<Overlaps> {
+    if let Some(levels) = work.levels.take() {
+        let stats = levels::forces_levels(plan, particles, work, geo, seed, &levels);
+        work.levels = Some(levels);
+        return stats;
+    }
     match &particles.radius {
         Radii::Uniform(r) => forces_with::<true>(plan, particles, work, geo, seed, *r),
         Radii::PerParticle(_) => forces_with::<false>(plan, particles, work, geo, seed, 0.0),

@@ -431,31 +431,47 @@ impl PairLaw {
         i: usize,
         seed: u64,
     ) -> [f64; 3] {
-        let (pi, ri, idi) = (pos[i], particles.r(i) * self.scale, particles.id[i]);
+        let near = plan.neighbour_cells(c);
+        let others = near
+            .as_slice()
+            .iter()
+            .flat_map(|&nc| particles.cell(nc as usize))
+            .filter(|&j| j != i)
+            .map(|j| (pos[j], particles.r(j), particles.id[j]));
+        self.tie_sum(pos[i], particles.r(i), particles.id[i], others, seed)
+    }
+
+    /// The force on the sphere at `pi` (unscaled radius `r`, id `idi`) from
+    /// `others` (centre, unscaled radius, id; itself left out), in their
+    /// order, coincident centres pushed along a direction drawn from the
+    /// two ids.
+    pub(super) fn tie_sum(
+        &self,
+        pi: [f64; 3],
+        r: f64,
+        idi: u64,
+        others: impl Iterator<Item = ([f64; 3], f64, u64)>,
+        seed: u64,
+    ) -> [f64; 3] {
+        let ri = r * self.scale;
         let mut acc = [0.0; 3];
-        for &nc in plan.neighbour_cells(c).as_slice() {
-            for j in particles.cell(nc as usize) {
-                if j == i {
-                    continue;
-                }
-                let contact = (ri + particles.r(j) * self.scale) * self.inflate;
-                let d = self.image.delta(&pos[j], &pi);
-                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                if d2 >= contact * contact {
-                    continue;
-                }
-                let (s, u) = if d2 > 0.0 {
-                    let dist = d2.sqrt();
-                    (contact / dist - 1.0, d)
-                } else {
-                    let idj = particles.id[j];
-                    let u = tie_direction(seed, idi.min(idj), idi.max(idj));
-                    (if idi < idj { contact } else { -contact }, u)
-                };
-                acc[0] += s * u[0];
-                acc[1] += s * u[1];
-                acc[2] += s * u[2];
+        for (pj, rj, idj) in others {
+            let contact = (ri + rj * self.scale) * self.inflate;
+            let d = self.image.delta(&pj, &pi);
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if d2 >= contact * contact {
+                continue;
             }
+            let (s, u) = if d2 > 0.0 {
+                let dist = d2.sqrt();
+                (contact / dist - 1.0, d)
+            } else {
+                let u = tie_direction(seed, idi.min(idj), idi.max(idj));
+                (if idi < idj { contact } else { -contact }, u)
+            };
+            acc[0] += s * u[0];
+            acc[1] += s * u[1];
+            acc[2] += s * u[2];
         }
         acc
     }
