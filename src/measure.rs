@@ -54,10 +54,22 @@ pub fn measure_fraction(
     comm: &dyn Comm,
     alive: impl Fn(usize) -> bool + Sync,
 ) -> (u64, f64) {
+    let (n, volume) = measure_fixed(plan, p, comm, alive);
+    (n, fraction_of(volume))
+}
+
+/// Global count and fixed-point volume of the owned particles for which
+/// `alive` holds.
+pub fn measure_fixed(
+    plan: &Plan,
+    p: &impl CellRows,
+    comm: &dyn Comm,
+    alive: impl Fn(usize) -> bool + Sync,
+) -> (u64, u128) {
     let owned = p.owned(plan);
     let n = owned.clone().into_par_iter().filter(|&i| alive(i)).count() as u64;
     let volume = local_volume(p, owned, &alive, plan.grid.volume());
-    (comm.sum_u64(n), fraction_of(comm.sum_u128(volume)))
+    (comm.sum_u64(n), comm.sum_u128(volume))
 }
 
 /// Global figures of a set of particles.
@@ -89,8 +101,59 @@ pub fn measure(
     comm: &dyn Comm,
     alive: impl Fn(usize) -> bool + Sync,
 ) -> Stats {
-    let (pairs, worst) = plan
-        .owned_cells()
+    // Wide distributions (or spheres much smaller than the grid's cells):
+    // the pairs found on levels of cells (the same pairs and the same f64
+    // overlaps, so the same figures).
+    let r_max = comm.max_f64(p.owned(plan).map(|i| p.r(i)).fold(0.0, f64::max));
+    let levels = crate::near::choose(plan, comm, p, r_max);
+    let near = if !crate::near::worth_it(plan, &levels) {
+        None
+    } else {
+        crate::near::Near::new(plan, p, &levels).ok()
+    };
+    let (pairs, worst) = match &near {
+        Some(near) => p
+            .owned(plan)
+            .into_par_iter()
+            .with_min_len(256)
+            .fold(
+                || (0u64, 0.0f64, Vec::new()),
+                |(mut pairs, mut worst, mut runs), i| {
+                    if alive(i) {
+                        near.visit(&p.position[i], p.r(i), &mut runs, |j| {
+                            if p.id[j] > p.id[i] && alive(j) {
+                                let rel = relative_overlap(plan, p, i, j);
+                                if rel > 0.0 {
+                                    pairs += 1;
+                                    worst = worst.max(rel);
+                                }
+                            }
+                            true
+                        });
+                    }
+                    (pairs, worst, runs)
+                },
+            )
+            .map(|(pairs, worst, _)| (pairs, worst))
+            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1))),
+        None => single_grid_pairs(plan, p, &alive),
+    };
+    let (particles, packing_fraction) = measure_fraction(plan, p, comm, &alive);
+    Stats {
+        particles,
+        packing_fraction,
+        overlapping_pairs: comm.sum_u64(pairs),
+        max_overlap: comm.max_f64(worst),
+    }
+}
+
+/// Overlapping pairs and the largest overlap over the single grid.
+fn single_grid_pairs(
+    plan: &Plan,
+    p: &Particles,
+    alive: &(impl Fn(usize) -> bool + Sync),
+) -> (u64, f64) {
+    plan.owned_cells()
         .into_par_iter()
         .map(|c| {
             let mut pairs = 0u64;
@@ -115,12 +178,5 @@ pub fn measure(
             }
             (pairs, worst)
         })
-        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)));
-    let (particles, packing_fraction) = measure_fraction(plan, p, comm, &alive);
-    Stats {
-        particles,
-        packing_fraction,
-        overlapping_pairs: comm.sum_u64(pairs),
-        max_overlap: comm.max_f64(worst),
-    }
+        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
 }

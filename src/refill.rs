@@ -8,6 +8,7 @@
 use crate::comm::Comm;
 use crate::ghost;
 use crate::insert::{fits_walls, particle_id, LATE_BIT};
+use crate::near::Near;
 use crate::particles::{CellBatch, Particles, Radii};
 use crate::plan::Plan;
 use crate::psd::SizeDistribution;
@@ -26,19 +27,34 @@ fn colour(plan: &Plan, axis: usize, c: usize) -> usize {
 
 /// True when a sphere at `p` of radius `r` overlaps nothing held near local
 /// cell `cell` nor any of `added`.
+/// (On levels of cells when `near` is given: the same test over the
+/// same particles within reach.)
 fn is_free(
     plan: &Plan,
     particles: &Particles,
+    near: Option<(&Near, &mut Vec<(usize, usize)>)>,
     cell: usize,
     p: &[f64; 3],
     r: f64,
     added: &CellBatch,
 ) -> bool {
-    for &c in plan.neighbour_cells(cell).as_slice() {
-        for j in particles.cell(c as usize) {
-            let reach = r + particles.r(j);
-            if plan.grid.distance2(p, &particles.position[j]) < reach * reach {
+    let overlaps = |j: usize| {
+        let reach = r + particles.r(j);
+        plan.grid.distance2(p, &particles.position[j]) < reach * reach
+    };
+    match near {
+        Some((near, runs)) => {
+            if !near.visit(p, r, runs, |j| !overlaps(j)) {
                 return false;
+            }
+        }
+        None => {
+            for &c in plan.neighbour_cells(cell).as_slice() {
+                for j in particles.cell(c as usize) {
+                    if overlaps(j) {
+                        return false;
+                    }
+                }
             }
         }
     }
@@ -57,6 +73,7 @@ fn is_free(
 fn refill_cell(
     plan: &Plan,
     particles: &Particles,
+    near: Option<&Near>,
     sizes: &SizeDistribution,
     seed: u64,
     attempts: u32,
@@ -67,10 +84,21 @@ fn refill_cell(
     let mut stream = CellStream::new(seed, salt::REFILL, key);
     let lo = plan.grid.cell_lo(c);
     let mut added = CellBatch::default();
+    let mut runs = Vec::new();
     for k in 0..attempts as u64 {
         let r = sizes.sample(&mut stream);
         let p = [0, 1, 2].map(|a| lo[a] + plan.grid.h[a] * stream.uniform());
-        if fits_walls(&plan.grid, &p, r) && is_free(plan, particles, cell, &p, r, &added) {
+        if fits_walls(&plan.grid, &p, r)
+            && is_free(
+                plan,
+                particles,
+                near.map(|n| (n, &mut runs)),
+                cell,
+                &p,
+                r,
+                &added,
+            )
+        {
             added.position.push(p);
             if !sizes.is_mono() {
                 added.radius.push(r);
@@ -82,7 +110,9 @@ fn refill_cell(
 }
 
 /// Adds up to `attempts` spheres per owned cell; returns the number added
-/// (global). Halos are fresh on return.
+/// (global). Halos are fresh on return. For a wide distribution the
+/// overlap tests run on levels of cells (the same tests, so the same
+/// result). Fallible: the level index may not fit.
 pub fn refill(
     plan: &Plan,
     comm: &dyn Comm,
@@ -90,7 +120,9 @@ pub fn refill(
     sizes: &SizeDistribution,
     seed: u64,
     attempts: u32,
-) -> u64 {
+) -> crate::Result<u64> {
+    // The levels bound every radius the distribution can draw.
+    let levels = crate::near::choose(plan, comm, particles, sizes.r_max());
     let owned = plan.owned_cells();
     let cells = plan.local_cells();
     let mut total = 0;
@@ -107,9 +139,17 @@ pub fn refill(
             continue;
         }
         let store: &Particles = particles;
+        let near = if !crate::near::worth_it(plan, &levels) || in_phase.is_empty() {
+            None
+        } else {
+            Some(Near::new(plan, store, &levels)?)
+        };
         let additions: Vec<(usize, CellBatch)> = in_phase
             .par_iter()
-            .map(|&c| (c, refill_cell(plan, store, sizes, seed, attempts, c)))
+            .map(|&c| {
+                let batch = refill_cell(plan, store, near.as_ref(), sizes, seed, attempts, c);
+                (c, batch)
+            })
             .filter(|(_, b)| !b.id.is_empty())
             .collect();
         total += additions
@@ -121,7 +161,7 @@ pub fn refill(
         }
         ghost::rebuild_halo(plan, comm, particles);
     }
-    comm.sum_u64(total)
+    Ok(comm.sum_u64(total))
 }
 
 /// The store with each cell's additions appended after its particles (late
@@ -158,4 +198,56 @@ fn merged(particles: &Particles, cells: usize, additions: &[(usize, CellBatch)])
     }
     out.cell_start.push(out.id.len() as u32);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::Local;
+    use crate::grid::CellGrid;
+
+    /// On a wide distribution the free-space test on levels of cells gives
+    /// the answer of the 27-cell scan, for probes anywhere (walls and
+    /// periodic axes).
+    #[test]
+    fn free_space_on_levels_equals_the_single_grid_scan() {
+        let sizes = SizeDistribution::parse("lognormal:0.05,0.6", None).unwrap();
+        for periodic in [[false; 3], [true, false, true]] {
+            let grid = CellGrid::new([0.0; 3], [6.0, 3.0, 3.5], periodic, 2.0 * sizes.r_max());
+            let plan = Plan::new(grid, 0, 1).unwrap();
+            let params = crate::insert::InsertParams {
+                seed: 3,
+                sizes: &sizes,
+                insertion_fraction: 0.3,
+            };
+            let particles = crate::candidates::insert(&plan, &params)
+                .unwrap()
+                .survivors(&plan, |_| true)
+                .unwrap();
+            let levels = crate::near::choose(&plan, &Local, &particles, sizes.r_max());
+            assert!(crate::near::worth_it(&plan, &levels), "{levels:?}");
+            let near = Near::new(&plan, &particles, &levels).unwrap();
+            let mut stream = CellStream::new(7, salt::REFILL, 0);
+            let (mut runs, mut free) = (Vec::new(), 0);
+            let none = CellBatch::default();
+            for _ in 0..20_000 {
+                let r = sizes.sample(&mut stream);
+                let p = [0, 1, 2].map(|a| plan.grid.len[a] * stream.uniform());
+                let cell = plan.local_of_coords(plan.grid.coords_of(&p)).unwrap();
+                let single = is_free(&plan, &particles, None, cell, &p, r, &none);
+                let levels = is_free(
+                    &plan,
+                    &particles,
+                    Some((&near, &mut runs)),
+                    cell,
+                    &p,
+                    r,
+                    &none,
+                );
+                assert_eq!(single, levels, "{p:?} {r}");
+                free += single as usize;
+            }
+            assert!(free > 100 && free < 19_900, "{free}");
+        }
+    }
 }

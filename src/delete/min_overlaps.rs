@@ -12,6 +12,7 @@
 
 use super::{load, state, Context};
 use crate::ghost;
+use crate::measure::volume_fixed;
 use crate::particles::CellRows;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
@@ -21,6 +22,9 @@ use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
 pub struct Round {
     pub threshold: u32,
     pub deleted: u64,
+    /// Their volume, in the fixed point of [`crate::measure::volume_fixed`]
+    /// (exact: the running packing fraction needs no pass over all).
+    pub deleted_volume: u128,
     /// Pairs overlapping beyond the threshold after the round.
     pub overlapping_pairs: u64,
 }
@@ -195,16 +199,26 @@ fn run_with<C: Count>(
         }
         // One pass: deletions of the round, remaining pairs (each counted
         // by both of its candidates' owners), the next threshold; flags cleared.
-        let (deleted, counted, top) = states[owned.clone()]
+        let box_volume = plan.grid.volume();
+        let (deleted, volume, counted, top) = states[owned.clone()]
             .par_iter_mut()
             .enumerate()
+            .with_min_len(4096)
             .map(|(k, s)| {
-                let was_gone = gone(*s) as u64;
+                let was_gone = gone(*s);
+                let volume = if was_gone {
+                    volume_fixed(ctx.store.r(owned.start + k), box_volume)
+                } else {
+                    0
+                };
                 *s &= !(state::CANDIDATE | state::DECIDED);
                 let n = if alive(*s) { count[k].get() } else { 0 };
-                (was_gone, n as u64, n)
+                (was_gone as u64, volume, n as u64, n)
             })
-            .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2.max(b.2)));
+            .reduce(
+                || (0, 0, 0, 0),
+                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3.max(b.3)),
+            );
         let (below, rest) = states.split_at_mut(owned.start);
         for s in below.iter_mut().chain(&mut rest[owned.len()..]) {
             *s &= !(state::CANDIDATE | state::DECIDED);
@@ -212,6 +226,7 @@ fn run_with<C: Count>(
         let round = Round {
             threshold: m,
             deleted: ctx.comm.sum_u64(deleted),
+            deleted_volume: ctx.comm.sum_u128(volume),
             overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
         };
         after_round(round, states);

@@ -14,6 +14,7 @@
 //! * [`to_target`]: random deletion down to a target packing fraction.
 
 pub mod greedy;
+pub mod levels;
 pub mod min_overlaps;
 pub mod neighbourhood;
 pub mod priority;
@@ -26,6 +27,7 @@ use crate::insert::OFFSET_BITS;
 use crate::particles::CellRows;
 use crate::plan::Plan;
 use crate::rng;
+use levels::LevelSearch;
 use neighbourhood::{Conflicts, Neighbourhood, Reach};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -52,10 +54,29 @@ pub struct Context<'a> {
     pub seed: u64,
     priorities: rng::Priorities,
     reach: Reach,
+    /// The conflict search on levels of cells, when the size distribution
+    /// is wide enough for more than one level (else the single-grid kernel).
+    levels: Option<LevelSearch>,
 }
 
 impl<'a> Context<'a> {
+    /// The context of a deletion, with the conflict search on levels of
+    /// cells when [`crate::levels::Levels::choose`] picks more than one.
+    /// Collective.
     pub fn new(
+        plan: &'a Plan,
+        store: &'a Candidates,
+        comm: &'a dyn Comm,
+        threshold: f64,
+        seed: u64,
+    ) -> crate::Result<Self> {
+        let mut ctx = Self::single(plan, store, comm, threshold, seed);
+        ctx.levels = LevelSearch::new(plan, comm, store)?;
+        Ok(ctx)
+    }
+
+    /// The context with the single-grid kernel whatever the distribution.
+    pub fn single(
         plan: &'a Plan,
         store: &'a Candidates,
         comm: &'a dyn Comm,
@@ -74,7 +95,19 @@ impl<'a> Context<'a> {
                 step: plan.grid.h.map(|h| h / unit),
                 threshold,
             },
+            levels: None,
         }
+    }
+
+    /// The context with the given conflict search (None: the single grid).
+    pub fn with_search(mut self, search: Option<LevelSearch>) -> Self {
+        self.levels = search;
+        self
+    }
+
+    /// The level search, if the deletion uses one.
+    pub fn level_search(&self) -> Option<&LevelSearch> {
+        self.levels.as_ref()
     }
 
     /// The visiting priority of the candidate with id `id` (smaller comes first).
@@ -99,6 +132,13 @@ impl<'a> Context<'a> {
     ) {
         let rows = self.store.cell(c);
         if !rows.clone().any(&select) {
+            return;
+        }
+        if let Some(search) = &self.levels {
+            for i in rows.filter(|&i| select(i)) {
+                let id = levels::id_of(self.plan, self.store, c, i);
+                visit(i, id, search.conflicts(nb, self, c, i, &include));
+            }
             return;
         }
         nb.gather(self.plan, self.store, c, include);
@@ -146,6 +186,15 @@ impl<'a> Context<'a> {
                 let mut cursor = 0..0;
                 for &i in part {
                     let i = i as usize;
+                    if let Some(search) = &self.levels {
+                        if cell == usize::MAX || !store.cell(cell).contains(&i) {
+                            cell = store.cell_of(i);
+                        }
+                        let id = levels::id_of(self.plan, store, cell, i);
+                        let conflicts = search.conflicts(nb, self, cell, i, &include);
+                        out.push(f(i, id, conflicts));
+                        continue;
+                    }
                     if cell == usize::MAX || !store.cell(cell).contains(&i) {
                         cell = store.cell_of(i);
                         nb.gather(self.plan, store, cell, &include);
@@ -278,12 +327,12 @@ mod tests {
         let plan = Plan::new(grid, 0, 1).unwrap();
         let (store, row_of) = Candidates::from_spheres(&plan, spheres);
         let first = |seed: u64| {
-            let ctx = Context::new(&plan, &store, &Local, 0.0, seed);
+            let ctx = Context::new(&plan, &store, &Local, 0.0, seed).unwrap();
             let p = |k: usize| ctx.priority(ctx.id(row_of[k]));
             (0..spheres.len()).all(|k| k == visit_first || p(visit_first) < p(k))
         };
         let seed = (0..).find(|&s| first(s)).unwrap();
-        let ctx = Context::new(&plan, &store, &Local, 0.0, seed);
+        let ctx = Context::new(&plan, &store, &Local, 0.0, seed).unwrap();
         let mut states = vec![0u8; store.len()];
         match algorithm {
             1 => {
@@ -333,18 +382,25 @@ mod tests {
     /// random polydisperse candidates.
     #[test]
     fn rounds_equal_the_sequential_algorithms() {
-        let grid = CellGrid::new([0.0; 3], [10.0, 9.0, 8.0], [true, false, true], 2.0);
+        // A narrow distribution (the single grid) and a wide one (levels).
+        sequential_check([10.0, 9.0, 8.0], "uniform:0.4,1", 2.0, false);
+        sequential_check([5.0, 3.0, 3.0], "lognormal:0.05,0.6", 0.8, true);
+    }
+
+    fn sequential_check(len: [f64; 3], psd: &str, insertion_fraction: f64, levels: bool) {
+        let sizes = crate::psd::SizeDistribution::parse(psd, None).unwrap();
+        let grid = CellGrid::new([0.0; 3], len, [true, false, true], 2.0 * sizes.r_max());
         let plan = Plan::new(grid.clone(), 0, 1).unwrap();
-        let sizes = crate::psd::SizeDistribution::parse("uniform:0.4,1", None).unwrap();
         let params = crate::insert::InsertParams {
             seed: 9,
             sizes: &sizes,
-            insertion_fraction: 2.0,
+            insertion_fraction,
         };
         let store = crate::candidates::insert(&plan, &params).unwrap();
         // The brute force sees the f64 centres and ids that are written out.
         let p = store.survivors(&plan, |_| true).unwrap();
-        let ctx = Context::new(&plan, &store, &Local, 0.0, 9);
+        let ctx = Context::new(&plan, &store, &Local, 0.0, 9).unwrap();
+        assert_eq!(ctx.level_search().is_some(), levels, "{psd}");
         let n = p.len();
         let conflicts: Vec<Vec<usize>> = (0..n)
             .map(|i| {

@@ -44,20 +44,34 @@ pub struct Neighbourhood {
     /// Entries of the centre cell.
     centre: std::ops::Range<usize>,
     hits: Vec<u32>,
+    /// Scratch of the level search ([`super::levels`]): runs of cells and
+    /// hits in level order.
+    level_runs: Vec<(usize, usize)>,
+    level_hits: Vec<u32>,
 }
 
-/// The conflicts of one candidate: (row, id) of each, in gather order.
+/// The conflicts of one candidate: (row, id) of each, in gather order (the
+/// order is not the same on every rank: use them as a set).
 pub struct Conflicts<'a> {
-    nb: &'a Neighbourhood,
+    row: &'a [u32],
+    id: &'a [u64],
     hits: &'a [u32],
 }
 
 impl<'a> Conflicts<'a> {
+    /// The conflicts at entries `hits` of the arrays `row` and `id`.
+    #[inline]
+    pub fn new(row: &'a [u32], id: &'a [u64], hits: &'a [u32]) -> Self {
+        Conflicts { row, id, hits }
+    }
+
     /// (row, id) of every conflicting candidate.
     #[inline]
     pub fn iter(&self) -> impl Iterator<Item = (usize, u64)> + 'a {
-        let nb = self.nb;
-        self.hits.iter().map(move |&e| nb.entry(e as usize))
+        let (row, id) = (self.row, self.id);
+        self.hits
+            .iter()
+            .map(move |&e| (row[e as usize] as usize, id[e as usize]))
     }
 
     /// Number of conflicts.
@@ -285,9 +299,16 @@ impl Neighbourhood {
             }
         };
         Conflicts {
-            nb: self,
+            row: &self.row,
+            id: &self.id,
             hits: &self.hits[..n],
         }
+    }
+
+    /// The level search's scratch: runs and hits.
+    #[inline]
+    pub fn level_scratch(&mut self) -> (&mut Vec<(usize, usize)>, &mut Vec<u32>) {
+        (&mut self.level_runs, &mut self.level_hits)
     }
 
     /// Writes the entries within `limit2(j, e)` (squared distance) of entry

@@ -181,7 +181,7 @@ fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) ->
         &mut states,
         &mut trace,
         progress,
-    );
+    )?;
     let mut particles = store.survivors(&plan, |i| states[i] & state::DELETED == 0)?;
     drop(states);
     drop(store);
@@ -197,7 +197,7 @@ fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) ->
             &scene.sizes,
             scene.seed,
             scene.refill,
-        );
+        )?;
         let st = measure::measure_fraction(&plan, &particles, comm, |_| true);
         clock.row_partial(st.0, st.1, None, None, added);
         progress.say(|| {
@@ -348,10 +348,14 @@ fn run_deletion(
     states: &mut [u8],
     trace: &mut RunTrace,
     progress: &Progress,
-) {
-    let ctx = Context::new(plan, particles, comm, scene.overlap_threshold, scene.seed);
+) -> Result<()> {
     progress.stage("delete");
     let mut clock = StageClock::start("delete");
+    let ctx = Context::new(plan, particles, comm, scene.overlap_threshold, scene.seed)?;
+    if let Some(search) = ctx.level_search() {
+        let n = search.levels().len();
+        progress.say(|| format!("delete: conflict search on {n} levels of cells"));
+    }
     let alive = |s: &[u8], i: usize| s[i] & state::DELETED == 0;
     match scene.algorithm {
         Algorithm::Greedy => {
@@ -361,8 +365,12 @@ fn run_deletion(
             progress.say(|| format!("delete (algorithm 1): {} particles, packing fraction {:.4}, {rounds} exchange round(s)", st.0, st.1));
         }
         Algorithm::MinOverlaps => {
-            min_overlaps::run(&ctx, states, scene.min_overlaps, |round, s| {
-                let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
+            // The running count and volume, exact: the same figures as a
+            // pass over every candidate after each round.
+            let mut left = measure::measure_fixed(plan, particles, comm, |i| alive(states, i));
+            min_overlaps::run(&ctx, states, scene.min_overlaps, |round, _| {
+                left = (left.0 - round.deleted, left.1 - round.deleted_volume);
+                let st = (left.0, measure::fraction_of(left.1));
                 clock.row_partial(
                     st.0,
                     st.1,
@@ -385,6 +393,7 @@ fn run_deletion(
         }
     }
     clock.finish(trace);
+    Ok(())
 }
 
 fn write_output(

@@ -1,7 +1,7 @@
 //! The determinism contract across ranks and threads: `mpirun -n 1..4` and
 //! one process on 1 or 2 threads write the same particles, bit for bit, for
-//! walls and periodic boxes, mono- and polydisperse, algorithms 1, 2 and
-//! priority, refill, and relaxation.
+//! walls and periodic boxes, mono- and polydisperse (also wide, on levels
+//! of cells), algorithms 1, 2 and priority, refill, and relaxation.
 
 use crate::common::*;
 use std::path::Path;
@@ -147,6 +147,78 @@ fn same_particles_on_1_2_3_4_ranks() {
     };
     for (what, args) in scenes() {
         assert_rank_invariant(&mpirun, what, &args, "1e-9", &[]);
+    }
+}
+
+/// Wide lognormal scenes (size ratio about 30), where the deletion's
+/// conflict search, the refill and the overlap measurement run on levels of
+/// cells: the datasets are the same on 1 to 4 ranks and 1 or 2 threads.
+#[test]
+fn wide_lognormal_on_levels_is_rank_and_thread_invariant() {
+    let Some(mpirun) = mpirun("the wide-distribution rank-invariance test") else {
+        return;
+    };
+    let scenes: [(&str, &[&str]); 3] = [
+        (
+            "walls, wide lognormal, algorithm 2",
+            &[
+                "--box",
+                "6,3,3",
+                "--insertion-fraction",
+                "1.5",
+                "--algorithm",
+                "2",
+            ],
+        ),
+        (
+            "periodic xyz (two cells across), wide lognormal, algorithm 1",
+            &[
+                "--box",
+                "6,2.5,2.5",
+                "--periodic",
+                "xyz",
+                "--insertion-fraction",
+                "2",
+                "--algorithm",
+                "1",
+            ],
+        ),
+        (
+            "periodic x, wide lognormal, algorithm 2, refill 5",
+            &[
+                "--box",
+                "6,3,3",
+                "--periodic",
+                "x",
+                "--insertion-fraction",
+                "1.5",
+                "--algorithm",
+                "2",
+                "--refill",
+                "5",
+            ],
+        ),
+    ];
+    for (what, scene) in scenes {
+        let mut args = vec!["--psd", "lognormal:0.05,0.6"];
+        args.extend_from_slice(scene);
+        // The scene must take the level search, or this tests nothing new.
+        let dir = tempdir();
+        let mut probe = args.clone();
+        probe.extend(["-o", "probe.h5"]);
+        let out = ok(dir.path(), &probe);
+        let said = String::from_utf8_lossy(&out.stderr).to_string()
+            + &String::from_utf8_lossy(&out.stdout);
+        assert!(
+            said.contains("levels of cells"),
+            "{what}: no level search:\n{said}"
+        );
+        let stages: &[&str] = if what.contains("refill") {
+            &["delete", "refill"]
+        } else {
+            &["delete"]
+        };
+        assert_rank_invariant(&mpirun, what, &args, "1e-9", stages);
     }
 }
 
