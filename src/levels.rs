@@ -142,31 +142,28 @@ impl Levels {
         }
     }
 
-    /// The levels for the owned particles of `particles` for which `alive`
-    /// holds (global counts: the same on every rank; one level for one
-    /// radius). Collective.
-    pub fn of(
-        plan: &crate::plan::Plan,
+    /// The levels for the radii `radii` (each rank's own spheres) in a box
+    /// of `volume`, up to `r_max` (global; `None`: the largest of the
+    /// radii). From global counts, so the same on every rank; one level
+    /// when there is nothing to search. Collective.
+    pub fn for_radii(
         comm: &dyn crate::comm::Comm,
-        particles: &crate::particles::Particles,
-        alive: impl Fn(usize) -> bool,
+        volume: f64,
+        radii: impl Iterator<Item = f64> + Clone,
+        r_max: Option<f64>,
     ) -> Self {
-        let owned = particles.owned(plan).filter(|&i| alive(i));
-        let (lo, hi) = owned.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), i| {
-            let r = particles.r(i);
+        let (lo, hi) = radii.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
             (lo.min(r), hi.max(r))
         });
-        let (r_min, r_max) = (comm.min_f64(lo), comm.max_f64(hi));
-        if let crate::particles::Radii::Uniform(r) = particles.radius {
-            return Levels::single(r);
-        }
-        // No particle at all (or no finite radius): nothing to search.
+        let r_min = comm.min_f64(lo);
+        let r_max = r_max.unwrap_or_else(|| comm.max_f64(hi));
+        // No sphere at all (or no finite radius): nothing to search.
         if !(r_max.is_finite() && r_max > 0.0 && r_min.is_finite() && r_min <= r_max) {
             return Levels::single(r_max.max(0.0));
         }
-        let local = class_counts(r_max, r_min, owned.map(|i| particles.r(i)));
+        let local = class_counts(r_max, r_min, radii);
         let counts: Vec<u64> = local.iter().map(|&c| comm.sum_u64(c)).collect();
-        Levels::choose(r_max, &counts, plan.grid.volume())
+        Levels::choose(r_max, &counts, volume)
     }
 
     /// Cells of all level grids in a box of `volume`.

@@ -23,6 +23,7 @@ pub mod grid;
 pub mod insert;
 pub mod levels;
 pub mod measure;
+pub mod near;
 pub mod particles;
 pub mod plan;
 pub mod plan_cmd;

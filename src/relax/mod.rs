@@ -388,7 +388,7 @@ pub fn relax_with(
     let geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
     large_blocks_mapped();
     let mut work = Work::new(owned.clone(), Vec::new());
-    work.levels = choose_levels(plan, comm, particles);
+    work.levels = choose_levels(plan, comm, particles, r_max);
     say_levels(&work, &mut progress);
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
     // Bin exactly and sort by (cell, id) whatever the input's state, and
@@ -431,7 +431,7 @@ pub fn resume(
     geo.scale = state.scale;
     large_blocks_mapped();
     let mut work = Work::new(particles.owned(plan), velocity);
-    work.levels = choose_levels(plan, comm, particles);
+    work.levels = choose_levels(plan, comm, particles, r_max);
     say_levels(&work, &mut progress);
     // The checkpoint's store is canonical: this re-bin only builds the
     // halos (and moves nothing).
@@ -460,8 +460,9 @@ fn choose_levels(
     plan: &Plan,
     comm: &dyn Comm,
     particles: &Particles,
+    r_max: f64,
 ) -> Option<crate::levels::Levels> {
-    let levels = crate::levels::Levels::of(plan, comm, particles, |_| true);
+    let levels = crate::near::choose(plan, comm, particles, r_max);
     (!levels.is_single()).then_some(levels)
 }
 
@@ -575,7 +576,7 @@ pub mod bench {
             let (lo, hi) = radius_range(plan, comm, &particles);
             let geo = Geometry::new(plan, lo, hi, 1.0);
             let mut work = Work::new(owned.clone(), vec![[0.0; 3]; owned.len()]);
-            work.levels = choose_levels(plan, comm, &particles);
+            work.levels = choose_levels(plan, comm, &particles, hi);
             migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
             let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
             Relaxing {
