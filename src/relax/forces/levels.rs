@@ -100,19 +100,7 @@ pub(super) fn forces_levels(
     let Radii::PerParticle(radii) = &particles.radius else {
         unreachable!("levels need per-particle radii");
     };
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
-    let law = PairLaw {
-        inflate: geo.inflate,
-        scale: geo.scale,
-        r_min: geo.r_min,
-        image: MinImage::new(&plan.grid),
-        origin: plan.grid.lo,
-        slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
-        avx2,
-    };
+    let law = PairLaw::for_pass(plan, geo);
     // Without the prefilter (which takes the skin) the exact test finds
     // the candidates at every pass (and so without lists, for the test
     // that they change no bit).

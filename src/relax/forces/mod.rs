@@ -177,20 +177,8 @@ fn forces_with<const MONO: bool>(
     seed: u64,
     r_mono: f64,
 ) -> crate::Result<Overlaps> {
-    let image = MinImage::new(&plan.grid);
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
-    let law = PairLaw {
-        inflate: geo.inflate,
-        scale: geo.scale,
-        r_min: geo.r_min,
-        image,
-        origin: plan.grid.lo,
-        slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
-        avx2,
-    };
+    let law = PairLaw::for_pass(plan, geo);
+    let avx2 = law.avx2;
     // Reuse the candidate lists when no particle moved too far since they
     // were built; else build them in this pass (or run without them).
     let lists_on = law.slack.is_some() && !work.lists.refused && !work.lists.disabled;

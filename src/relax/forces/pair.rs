@@ -58,6 +58,24 @@ pub(super) struct Exact<'a> {
 }
 
 impl PairLaw {
+    /// The pair law of a force pass over `plan`'s grid at `geo`'s lengths:
+    /// the prefilter where the CPU has AVX2 and the box allows it.
+    pub(super) fn for_pass(plan: &Plan, geo: &Geometry) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        PairLaw {
+            inflate: geo.inflate,
+            scale: geo.scale,
+            r_min: geo.r_min,
+            image: MinImage::new(&plan.grid),
+            origin: plan.grid.lo,
+            slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
+            avx2,
+        }
+    }
+
     /// The candidates of `runs` (but `me`) that may lie within the contact
     /// of the particle at `pi` (radius `ri`) widened by `widen` (relative),
     /// in order, into `hits`; returns how many. The single-precision
