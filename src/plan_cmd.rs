@@ -11,8 +11,9 @@
 //! memory, and a scene it refuses is refused with the run's message (exit 2).
 //!
 //! Wall times are estimates from the per-operation costs below, measured on
-//! one core and divided by the threads per rank (perfect thread scaling,
-//! messages and the write not counted). Rounds and iterations depend on the
+//! one core, for the rank with the most planes, divided by the threads per
+//! rank (perfect thread scaling, one core per rank, messages and the write
+//! not counted). Rounds and iterations depend on the
 //! packing as it forms and are not estimated.
 
 use crate::error::{Error, Result};
@@ -22,19 +23,26 @@ use crate::plan::Plan;
 use crate::run::{self, MemoryNeed};
 use crate::scene::{Algorithm, Scene};
 
-/// Insertion, ns per candidate (one core). Measured by
-/// `cargo bench --bench stages` (1e5 candidates, `stages/insert`); README tables.
-pub const INSERT_NS_PER_CANDIDATE: f64 = 12.0;
-/// Algorithm 1, ns per candidate per core (`stages/algorithm_1`, 1e5 candidates).
-pub const GREEDY_NS_PER_CANDIDATE: f64 = 300.0;
-/// Algorithm 2, ns per candidate per core (`stages/algorithm_2`, 1e5 candidates).
-pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 2900.0;
-/// Priority, ns per candidate per core (`stages/priority`, 1e5 candidates).
-pub const PRIORITY_NS_PER_CANDIDATE: f64 = 2200.0;
-/// Relaxation, ns per sphere and iteration per core: the user time of the
-/// README's 10^6 run (102.7-118.8 s for 223 iterations of 1 018 715
-/// spheres on 2 loaded cores, 2026-12-18).
-pub const RELAX_NS_PER_SPHERE_ITERATION: f64 = 450.0;
+// Per-operation costs on one core of this machine (2 GHz Xeon), from whole
+// runs with `--threads 1` at radius 0.001, insertion fraction 5 (30 for
+// priority), walls, 2026-12-18 (README, "Deletion at scale"). The benches'
+// 10^5-candidate figures are 6-30 times lower: at scale the candidates no
+// longer fit in the caches.
+
+/// Insertion, ns per candidate: 2.09 s for 1.68e7 candidates, 0.84 s for
+/// 7.16e6.
+pub const INSERT_NS_PER_CANDIDATE: f64 = 120.0;
+/// Algorithm 1, ns per candidate: 33.7 s for 1.68e7 candidates, 314 s for
+/// 1.68e8 (box 0.2413 and 0.52).
+pub const GREEDY_NS_PER_CANDIDATE: f64 = 1900.0;
+/// Algorithm 2, ns per candidate: 300.5 s for 1.68e7 candidates (box 0.2413).
+pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 17_900.0;
+/// Priority, ns per candidate: 497 s for 7.16e6 candidates (box 0.1, F = 30).
+pub const PRIORITY_NS_PER_CANDIDATE: f64 = 69_000.0;
+/// Relaxation, ns per sphere and iteration: 104.1 s for 223 iterations of
+/// 1 018 715 spheres (`--box 1,1,1 --radius 0.0052 --periodic xyz
+/// --target-fraction 0.60 --threads 1`).
+pub const RELAX_NS_PER_SPHERE_ITERATION: f64 = 460.0;
 
 /// Bytes a halo message carries per candidate: its state byte.
 const DELETION_HALO_BYTES_PER_CANDIDATE: f64 = 1.0;
@@ -160,7 +168,9 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         _ => 2,
     };
     let per_rank = inserted.per_rank;
-    let core = |ns: f64| per_rank * ns * 1e-9 / threads as f64;
+    // The slowest rank sets the wall time: the one with the most planes.
+    let fullest = inserted.candidates * planes.div_ceil(ranks) as f64 / planes.max(1) as f64;
+    let core = |ns: f64| fullest * ns * 1e-9 / threads as f64;
     let (work, stage_seconds) = match relax_spheres {
         Some(expected) => (
             Work::Relaxation {
@@ -262,11 +272,13 @@ impl Sizing {
         line(
             "peak memory per rank",
             format!(
-                "{:.4e} bytes ({:.2} GiB, {:.1} bytes per {})",
+                "{:.4e} bytes ({:.2} GiB): {:.1} bytes per {} for the {:.4e} the fullest rank holds (halos included), and {:.0} MB of program and libraries",
                 self.memory.bytes_per_rank,
                 gib(self.memory.bytes_per_rank),
-                self.memory.bytes_per_rank / self.per_rank.max(1e-300),
-                &item[..item.len() - 1]
+                self.memory.per_item,
+                &item[..item.len() - 1],
+                self.memory.held,
+                run::BASE_BYTES_PER_RANK / 1e6
             ),
         );
         line(

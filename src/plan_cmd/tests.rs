@@ -18,8 +18,10 @@ fn options(ranks: usize) -> PlanOptions {
 }
 
 /// A periodic box of radius-1 candidates at F = 5 on 3 ranks: candidates
-/// F V / v, per rank a third, memory the run's bytes per candidate (the
-/// compact store, state, rows, the larger of count and survivors) times that.
+/// F V / v, per rank a third; memory the run's bytes per candidate (the
+/// compact store, state, rows, the larger of count and survivors) times
+/// what the fullest rank holds (its 10 of the 30 planes and 2 halo planes),
+/// plus the base every rank holds.
 #[test]
 fn deletion_memory_is_the_runs_check_figure() {
     let s = scene("box = [60.0, 40.0, 40.0]\nradius = 1.0\nperiodic = \"xyz\"\nalgorithm = 1\n");
@@ -32,7 +34,7 @@ fn deletion_memory_is_the_runs_check_figure() {
     );
     assert!((sizing.per_rank * 3.0 / candidates - 1.0).abs() < 1e-12);
     let per_candidate = crate::candidates::bytes_per_candidate(true) + 3.5;
-    let expected = candidates / 3.0 * per_candidate;
+    let expected = candidates * 12.0 / 30.0 * per_candidate + run::BASE_BYTES_PER_RANK;
     assert!(
         (sizing.memory.bytes_per_rank / expected - 1.0).abs() < 1e-12,
         "{} vs {expected}",
@@ -53,14 +55,18 @@ fn deletion_memory_is_the_runs_check_figure() {
     assert_eq!(sizing.neighbours, 2);
 }
 
-/// A size distribution adds its radius column (8 bytes per candidate).
+/// A size distribution adds its radius column (8 bytes per candidate held,
+/// the base aside).
 #[test]
 fn polydisperse_memory_adds_the_radius() {
     let mono = scene("box = [40.0, 40.0, 40.0]\nradius = 1.0\n");
     let poly = scene("box = [40.0, 40.0, 40.0]\npsd = \"uniform:0.5,1.0\"\n");
     let m = size(&mono, &options(2), None).unwrap();
     let p = size(&poly, &options(2), None).unwrap();
-    let per = |s: &Sizing| s.memory.bytes_per_rank / s.per_rank;
+    let per = |s: &Sizing| {
+        (s.memory.bytes_per_rank - run::BASE_BYTES_PER_RANK)
+            / (s.total * run::held_share(&s.grid, 2))
+    };
     assert!(
         (per(&p) - per(&m) - 8.0).abs() < 1e-9,
         "{} {}",
@@ -91,8 +97,12 @@ fn relaxation_memory_is_the_runs_check_figure() {
     let (expected, fraction) = run::relax_draw(&s, 0.5);
     let relax = run::relax_need(&s, expected * fraction / 0.5, 2);
     assert!(sizing.memory.bytes_per_rank >= relax.bytes_per_rank);
+    // Relaxation's grid (cells of 2.4) has 12 planes: 6 owned and 2 halo
+    // planes on each of the 2 ranks.
     let per_sphere = crate::relax::bytes_per_sphere(true, false);
-    assert!((sizing.memory.bytes_per_rank / (sizing.per_rank * per_sphere) - 1.0).abs() < 1e-9);
+    let held = sizing.per_rank * 2.0 * 8.0 / 12.0;
+    let want = held * per_sphere + run::BASE_BYTES_PER_RANK;
+    assert!((sizing.memory.bytes_per_rank / want - 1.0).abs() < 1e-9);
 }
 
 /// The refusal is the run's: just above 90 % of the memory it refuses,

@@ -27,6 +27,29 @@ pub fn deletion_bytes_per_candidate(mono: bool) -> f64 {
     candidates::bytes_per_candidate(mono) + 1.0 + 0.5 + 2.0
 }
 
+/// Bytes a rank holds whatever its scene: the program, Open MPI and HDF5
+/// (measured: 28.3-29.2 MB peak RSS per rank for a 15 000-candidate scene
+/// under `mpirun --bind-to none -n 1`, `-n 2` and `-n 4`, 2026-12-18;
+/// 18.4 MB without MPI). Part of every memory need, so that small runs on
+/// many ranks are planned within 15 % too (README, "Deletion at scale").
+pub const BASE_BYTES_PER_RANK: f64 = 29.0e6;
+
+/// The share of the box's candidates or spheres the fullest rank holds:
+/// its owned planes (the most any rank gets) and its halo planes (one per
+/// neighbour rank; none on one rank).
+pub fn held_share(grid: &CellGrid, ranks: usize) -> f64 {
+    let planes = grid.planes();
+    if ranks <= 1 || planes == 0 {
+        return 1.0;
+    }
+    let halos = if ranks == 2 && !grid.periodic[grid.slab_axis()] {
+        1
+    } else {
+        2
+    };
+    ((planes.div_ceil(ranks) + halos) as f64 / planes as f64).min(1.0)
+}
+
 /// The memory this process sees available (`MemAvailable`), if readable.
 pub fn available_memory() -> Option<f64> {
     let info = std::fs::read_to_string("/proc/meminfo").ok()?;
@@ -60,8 +83,13 @@ pub fn check_rank_rows(candidates: f64, ranks: usize) -> Result<()> {
 /// and `packgen plan` compare with the memory available (one source of truth).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MemoryNeed {
-    /// Bytes per rank at the peak.
+    /// Bytes per rank at the peak: `held` items at `per_item` bytes and
+    /// [`BASE_BYTES_PER_RANK`].
     pub bytes_per_rank: f64,
+    /// Candidates or spheres the fullest rank holds, halos included.
+    pub held: f64,
+    /// Bytes per candidate or sphere held.
+    pub per_item: f64,
     /// The option a refusal names.
     pub option: &'static str,
     /// What needs the bytes ("about 1.2e9 candidates").
@@ -109,11 +137,14 @@ pub fn insert_size(
     let candidates = per_cell * grid.cells() as f64;
     let per_rank = candidates / ranks as f64;
     check_rank_rows(candidates, ranks)?;
+    let held = candidates * held_share(grid, ranks);
     Ok(InsertSize {
         candidates,
         per_rank,
         memory: MemoryNeed {
-            bytes_per_rank: per_rank * bytes_per_candidate,
+            bytes_per_rank: held * bytes_per_candidate + BASE_BYTES_PER_RANK,
+            held,
+            per_item: bytes_per_candidate,
             option: "insertion fraction (--insertion-fraction)",
             what: format!("about {candidates:.3e} candidates"),
             fix: "use more ranks, a smaller box or a lower insertion fraction",
@@ -169,12 +200,22 @@ pub fn check_memory_against(need: &MemoryNeed, avail: f64) -> Result<()> {
     Ok(())
 }
 
-/// The memory a relaxing scene's `spheres` need per rank at relaxation's own
-/// bytes per sphere.
+/// The memory a relaxing scene's `spheres` need on its fullest rank at
+/// relaxation's own bytes per sphere (its share of the planes, halos
+/// included, on relaxation's grid) and the base every rank holds.
 pub fn relax_need(scene: &Scene, spheres: f64, ranks: usize) -> MemoryNeed {
     let per_sphere = relax::bytes_per_sphere_of(&scene.sizes);
+    let grid = CellGrid::new(
+        scene.origin,
+        scene.box_len,
+        scene.periodic,
+        relax_cell_diameter(scene),
+    );
+    let held = spheres * held_share(&grid, ranks);
     MemoryNeed {
-        bytes_per_rank: spheres / ranks as f64 * per_sphere,
+        bytes_per_rank: held * per_sphere + BASE_BYTES_PER_RANK,
+        held,
+        per_item: per_sphere,
         option: "target fraction (--target-fraction)",
         what: format!("relaxing about {spheres:.3e} spheres ({per_sphere:.0} bytes per sphere)"),
         fix: "use more ranks, a smaller box, larger spheres or a lower target",
@@ -258,6 +299,20 @@ pub fn relax_cell_diameter(scene: &Scene) -> f64 {
 mod tests {
     use super::*;
     use crate::comm::Local;
+
+    /// The fullest rank holds its owned planes (the larger share of an
+    /// uneven split) and one halo plane per neighbour rank.
+    #[test]
+    fn the_fullest_rank_holds_its_planes_and_halos() {
+        let grid = |periodic: bool| CellGrid::new([0.0; 3], [40.0, 20.0, 20.0], [periodic; 3], 2.0);
+        assert_eq!(held_share(&grid(false), 1), 1.0);
+        assert_eq!(held_share(&grid(true), 1), 1.0);
+        assert_eq!(held_share(&grid(false), 2), 11.0 / 20.0);
+        assert_eq!(held_share(&grid(true), 2), 12.0 / 20.0);
+        assert_eq!(held_share(&grid(false), 3), 9.0 / 20.0);
+        assert_eq!(held_share(&grid(true), 20), 3.0 / 20.0);
+        assert_eq!(held_share(&grid(true), 4), 7.0 / 20.0);
+    }
 
     /// The scene: a lognormal so wide (sigma 0.6 in log radius)
     /// that a few large spheres hold most of the volume.

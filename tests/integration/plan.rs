@@ -59,9 +59,13 @@ fn plan_prints_deletion_figures() {
     let candidates = 5.0 * 64000.0 / (4.0 / 3.0 * PI);
     let per_rank = number(&text, "candidates per rank");
     assert!((per_rank / (candidates / 4.0) - 1.0).abs() < 1e-3, "{text}");
-    let memory = number(&text, "peak memory per rank");
+    // The fullest rank's 5 planes and 2 halo planes at 8-20 bytes per
+    // candidate, and the program and libraries.
+    let memory = number(&text, "peak memory per rank") - packgen::run::BASE_BYTES_PER_RANK;
+    let held = per_rank * 7.0 / 5.0;
+    assert!(memory > 8.0 * held && memory < 20.0 * held, "{text}");
     assert!(
-        memory > 8.0 * per_rank && memory < 20.0 * per_rank,
+        figure(&text, "peak memory per rank").contains("MB of program and libraries"),
         "{text}"
     );
     assert!(
