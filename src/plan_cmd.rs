@@ -137,10 +137,9 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         sizes: &scene.sizes,
         insertion_fraction: fraction,
     };
-    let mono = scene.sizes.is_mono();
     let per_item = match relax_spheres {
         Some(_) => crate::relax::bytes_per_sphere_of(&scene.sizes),
-        None => run::deletion_bytes_per_candidate(mono),
+        None => run::deletion_bytes_per_candidate_of(scene),
     };
     let relax_check = relax_spheres.map(|expected| {
         let target = scene.target_fraction.expect("relaxation has a target");

@@ -47,8 +47,13 @@ fn deletion_memory_is_the_runs_check_figure() {
         sizes: &s.sizes,
         insertion_fraction: s.insertion_fraction,
     };
-    let run_size =
-        run::insert_size(&grid, &params, run::deletion_bytes_per_candidate(true), 3).unwrap();
+    let run_size = run::insert_size(
+        &grid,
+        &params,
+        run::deletion_bytes_per_candidate(true, false),
+        3,
+    )
+    .unwrap();
     assert_eq!(sizing.memory, run_size.memory);
     assert_eq!(sizing.planes_per_rank, (10, 10));
     assert_eq!(sizing.usable_ranks, (1, 30));
@@ -72,6 +77,23 @@ fn polydisperse_memory_adds_the_radius() {
         "{} {}",
         per(&p),
         per(&m)
+    );
+}
+
+/// A size distribution whose deletion searches on levels of cells adds
+/// the level search's bytes per candidate; a narrow one does not (and the
+/// run agrees on the levels).
+#[test]
+fn wide_deletion_memory_adds_the_level_search() {
+    let narrow = scene("box = [40.0, 40.0, 40.0]\npsd = \"uniform:0.5,1.0\"\n");
+    let wide = scene("box = [40.0, 40.0, 40.0]\npsd = \"lognormal:0.05,0.6\"\n");
+    let per = |s: &Sizing| s.memory.per_item;
+    let n = size(&narrow, &options(2), None).unwrap();
+    let w = size(&wide, &options(2), None).unwrap();
+    assert_eq!(per(&n), crate::candidates::bytes_per_candidate(false) + 3.5);
+    assert_eq!(
+        per(&w),
+        per(&n) + crate::delete::levels::BYTES_PER_CANDIDATE
     );
 }
 

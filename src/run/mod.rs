@@ -167,7 +167,7 @@ fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) ->
         progress,
         2.0 * scene.sizes.r_max(),
         scene.insertion_fraction,
-        deletion_bytes_per_candidate(scene.sizes.is_mono()),
+        deletion_bytes_per_candidate_of(scene),
         &mut trace,
         candidates::insert,
     )?;

@@ -22,9 +22,50 @@ use crate::scene::Scene;
 /// built) and the survivors' full store (32 bytes for one of about 17
 /// candidates). Measured: 9.5 bytes per candidate per rank at 1.68e9
 /// candidates on 2 ranks (README, "Deletion at scale"). Also `packgen
-/// plan`'s (one source of truth).
-pub fn deletion_bytes_per_candidate(mono: bool) -> f64 {
-    candidates::bytes_per_candidate(mono) + 1.0 + 0.5 + 2.0
+/// plan`'s (one source of truth). `levels`: the conflict search runs on
+/// levels of cells ([`deletion_on_levels`]); it then holds
+/// [`crate::delete::levels::BYTES_PER_CANDIDATE`] more, counted at its
+/// bound (measured: 49 bytes per candidate above the base for
+/// `--psd lognormal:0.05,0.6 --box 6,6,6 --algorithm 1`, 69.5 planned).
+pub fn deletion_bytes_per_candidate(mono: bool, levels: bool) -> f64 {
+    let search = if levels && !mono {
+        crate::delete::levels::BYTES_PER_CANDIDATE
+    } else {
+        0.0
+    };
+    candidates::bytes_per_candidate(mono) + 1.0 + 0.5 + 2.0 + search
+}
+
+/// [`deletion_bytes_per_candidate`] for the candidates `scene` draws.
+pub fn deletion_bytes_per_candidate_of(scene: &Scene) -> f64 {
+    let volume: f64 = scene.box_len.iter().product();
+    let candidates = scene.insertion_fraction * volume / scene.sizes.mean_volume();
+    let levels = deletion_on_levels(&scene.sizes, candidates, volume);
+    deletion_bytes_per_candidate(scene.sizes.is_mono(), levels)
+}
+
+/// Whether the deletion of about `candidates` of `sizes` in a box of
+/// `volume` searches for conflicts on levels of cells: the levels
+/// [`crate::levels::Levels::choose`] picks for the expected counts of each
+/// size class (from the distribution's fixed sample), as the run picks
+/// them from the counts it drew.
+pub fn deletion_on_levels(
+    sizes: &crate::psd::SizeDistribution,
+    candidates: f64,
+    volume: f64,
+) -> bool {
+    if sizes.is_mono() {
+        return false;
+    }
+    let r_max = sizes.r_max();
+    let class = |r: f64| crate::levels::class_of(r_max, r);
+    let counts: Vec<u64> = (0..=class(sizes.r_min()))
+        .map(|k| {
+            let share = sizes.fixed_sample_mean(|r| if class(r) == k { 1.0 } else { 0.0 });
+            (share * candidates).round() as u64
+        })
+        .collect();
+    crate::levels::Levels::choose(r_max, &counts, volume).len() > 1
 }
 
 /// Bytes a rank holds whatever its scene: the program, Open MPI and HDF5
