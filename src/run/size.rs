@@ -69,11 +69,11 @@ pub fn deletion_on_levels(
 }
 
 /// Bytes a rank holds whatever its scene: the program, Open MPI and HDF5
-/// (measured: 28.3-29.2 MB peak RSS per rank for a 15 000-candidate scene
+/// (measured: 28 276-29 228 KiB, 29.0-29.9 MB, peak RSS per rank for a 15 000-candidate scene
 /// under `mpirun --bind-to none -n 1`, `-n 2` and `-n 4`, 2026-12-18;
-/// 18.4 MB without MPI). Part of every memory need, so that small runs on
+/// 18 444 KiB, 18.9 MB, without MPI). Part of every memory need, so that small runs on
 /// many ranks are planned within 15 % too (README, "Deletion at scale").
-pub const BASE_BYTES_PER_RANK: f64 = 29.0e6;
+pub const BASE_BYTES_PER_RANK: f64 = 30.0e6;
 
 /// The share of the box's candidates or spheres the fullest rank holds:
 /// its owned planes (the most any rank gets) and its halo planes (one per
