@@ -161,14 +161,10 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         Some(_) => per_plane * RELAX_REFRESH_BYTES_PER_SPHERE,
         None => per_plane * DELETION_HALO_BYTES_PER_CANDIDATE,
     };
-    let neighbours = match ranks {
-        1 => 0,
-        2 if !grid.periodic[grid.slab_axis()] => 1,
-        _ => 2,
-    };
+    let neighbours = run::neighbour_ranks(&grid, ranks);
     let per_rank = inserted.per_rank;
     // The slowest rank sets the wall time: the one with the most planes.
-    let fullest = inserted.candidates * planes.div_ceil(ranks) as f64 / planes.max(1) as f64;
+    let fullest = inserted.candidates * run::owned_share(&grid, ranks);
     let core = |ns: f64| fullest * ns * 1e-9 / threads as f64;
     let (work, stage_seconds) = match relax_spheres {
         Some(expected) => (

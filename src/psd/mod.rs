@@ -348,11 +348,26 @@ impl SizeDistribution {
     /// The mean of `f(r)` over a fixed stream of draws (the same on every
     /// rank and every run): the estimate of the moments with no closed form.
     pub fn fixed_sample_mean(&self, f: impl Fn(f64) -> f64) -> f64 {
+        self.fixed_sample().map(f).sum::<f64>() / MOMENT_DRAWS as f64
+    }
+
+    /// The share of the fixed stream's draws in each of `bins` bins
+    /// (`bin(r)`, clamped to the last).
+    pub fn fixed_sample_shares(&self, bins: usize, bin: impl Fn(f64) -> usize) -> Vec<f64> {
+        let mut counts = vec![0u64; bins.max(1)];
+        for r in self.fixed_sample() {
+            counts[bin(r).min(bins.max(1) - 1)] += 1;
+        }
+        counts
+            .iter()
+            .map(|&c| c as f64 / MOMENT_DRAWS as f64)
+            .collect()
+    }
+
+    /// The fixed stream of draws (the same on every rank and every run).
+    fn fixed_sample(&self) -> impl Iterator<Item = f64> + '_ {
         let mut stream = CellStream::new(0, crate::rng::salt::INSERT, u64::MAX);
-        (0..MOMENT_DRAWS)
-            .map(|_| f(self.sample(&mut stream)))
-            .sum::<f64>()
-            / MOMENT_DRAWS as f64
+        (0..MOMENT_DRAWS).map(move |_| self.sample(&mut stream))
     }
 
     /// The spread of the sphere volumes, `sqrt(E[v²]) / E[v]`: 1 for one

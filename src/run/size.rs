@@ -59,11 +59,10 @@ pub fn deletion_on_levels(
     }
     let r_max = sizes.r_max();
     let class = |r: f64| crate::levels::class_of(r_max, r);
-    let counts: Vec<u64> = (0..=class(sizes.r_min()))
-        .map(|k| {
-            let share = sizes.fixed_sample_mean(|r| if class(r) == k { 1.0 } else { 0.0 });
-            (share * candidates).round() as u64
-        })
+    let counts: Vec<u64> = sizes
+        .fixed_sample_shares(class(sizes.r_min()) + 1, class)
+        .iter()
+        .map(|share| (share * candidates).round() as u64)
         .collect();
     crate::levels::Levels::choose(r_max, &counts, volume).len() > 1
 }
@@ -75,20 +74,30 @@ pub fn deletion_on_levels(
 /// many ranks are planned within 15 % too (README, "Deletion at scale").
 pub const BASE_BYTES_PER_RANK: f64 = 30.0e6;
 
-/// The share of the box's candidates or spheres the fullest rank holds:
-/// its owned planes (the most any rank gets) and its halo planes (one per
-/// neighbour rank; none on one rank).
-pub fn held_share(grid: &CellGrid, ranks: usize) -> f64 {
-    let planes = grid.planes();
-    if ranks <= 1 || planes == 0 {
-        return 1.0;
+/// The neighbour ranks each rank exchanges halos with: none on one rank,
+/// one on either side of the slab cut (only one for two ranks between
+/// walls).
+pub fn neighbour_ranks(grid: &CellGrid, ranks: usize) -> usize {
+    match ranks {
+        0 | 1 => 0,
+        2 if !grid.periodic[grid.slab_axis()] => 1,
+        _ => 2,
     }
-    let halos = if ranks == 2 && !grid.periodic[grid.slab_axis()] {
-        1
-    } else {
-        2
-    };
-    ((planes.div_ceil(ranks) + halos) as f64 / planes as f64).min(1.0)
+}
+
+/// The share of the box's planes the fullest rank owns (the larger share
+/// of an uneven split).
+pub fn owned_share(grid: &CellGrid, ranks: usize) -> f64 {
+    let planes = grid.planes().max(1);
+    planes.div_ceil(ranks.max(1)) as f64 / planes as f64
+}
+
+/// The share of the box's candidates or spheres the fullest rank holds:
+/// its owned planes and one halo plane per neighbour rank.
+pub fn held_share(grid: &CellGrid, ranks: usize) -> f64 {
+    let planes = grid.planes().max(1);
+    let held = planes.div_ceil(ranks.max(1)) + neighbour_ranks(grid, ranks);
+    (held as f64 / planes as f64).min(1.0)
 }
 
 /// The memory this process sees available (`MemAvailable`), if readable.
