@@ -51,14 +51,14 @@ fn stages(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("algorithm_2", &label), |b| {
             b.iter(|| {
                 let mut states = vec![0u8; particles.len()];
-                min_overlaps::run(&ctx, &mut states, None, |_, _| {});
+                min_overlaps::run(&ctx, &mut states, None, |_, _| Ok(())).unwrap();
                 states
             })
         });
         group.bench_function(BenchmarkId::new("priority", &label), |b| {
             b.iter(|| {
                 let mut states = vec![0u8; particles.len()];
-                priority::run(&ctx, &mut states, |_, _, _| {});
+                priority::run(&ctx, &mut states, |_, _, _| Ok(())).unwrap();
                 states
             })
         });

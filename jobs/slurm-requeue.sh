@@ -1,5 +1,6 @@
 #!/bin/bash
-# A relaxation that outlives its time limit: one node, 4 ranks x 8 threads,
+# A relaxation (or a deletion: algorithms 1, 2, priority) that outlives its
+# time limit: one node, 4 ranks x 8 threads,
 # checkpointing every PACKGEN_CHECKPOINT_EVERY seconds of wall time (default
 # 600); when the job is requeued (SLURM signals the script before the time
 # limit and it requeues itself; or `scontrol requeue JOBID`, or a node

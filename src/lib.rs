@@ -12,6 +12,7 @@
 //! exit codes.
 
 pub mod candidates;
+pub mod checkpoint;
 pub mod cli;
 pub mod comm;
 pub mod delete;

@@ -1,5 +1,5 @@
-//! The subcommands: `packgen plan` (a dry run), `resume` (a relaxation
-//! continued from its checkpoint alone), `report` and `export` (a finished
+//! The subcommands: `packgen plan` (a dry run), `resume` (a deletion or
+//! relaxation continued from its checkpoint alone), `report` and `export` (a finished
 //! packing's plots and conversions): their options and their runs.
 
 use super::{
@@ -81,23 +81,24 @@ impl PlanCli {
 }
 
 const RESUME_AFTER_HELP: &str = "\
-Reads the resolved scene, the relaxation's state and the trace so far from CHECKPOINT
-(written by `packgen SCENE --checkpoint-every SECONDS`; no scene file is needed) and
-continues on this run's ranks and threads, any number of them. The packing written is the
+Reads the resolved scene, the state and the trace so far from CHECKPOINT (written by
+`packgen SCENE --checkpoint-every SECONDS`; no scene file is needed) and continues on this
+run's ranks and threads, any number of them: a relaxation from its spheres, a deletion
+from its candidates' states (the candidates are drawn again). The packing written is the
 same bits as an uninterrupted run's. Later checkpoints go to --checkpoint [default:
 CHECKPOINT itself] every --checkpoint-every seconds [default: the checkpoint's interval];
 the checkpoints are removed once the packing is written. A relative output path in the
 checkpoint's scene is relative to the working directory. Exit status: 0 done, 2 bad input
 (a missing, damaged or foreign checkpoint: one line), 3 target not reached, 1 other failure.";
 
-/// `packgen resume CHECKPOINT [-o OUT] ...`: a relaxation continued from
-/// its checkpoint alone.
+/// `packgen resume CHECKPOINT [-o OUT] ...`: a deletion or relaxation
+/// continued from its checkpoint alone.
 #[derive(Debug, Parser)]
 #[command(
     name = "packgen resume",
     bin_name = "packgen resume",
     version,
-    about = "Continue a killed relaxation from its checkpoint alone, on any number of ranks.",
+    about = "Continue a killed deletion or relaxation from its checkpoint alone, on any number of ranks.",
     after_help = RESUME_AFTER_HELP
 )]
 pub struct ResumeCli {
@@ -133,7 +134,7 @@ impl ResumeCli {
     /// The checkpoint's scene with this command's output and checkpoints.
     /// Collective (every rank reads the checkpoint's record).
     pub fn scene(&self, comm: &dyn Comm) -> Result<Scene> {
-        let recorded = crate::relax::checkpoint::read_scene(&self.from, comm)?;
+        let recorded = crate::checkpoint::read_scene(&self.from, comm)?;
         let top = SceneInput {
             output: self.output.clone(),
             checkpoint: Some(self.checkpoint.clone().unwrap_or_else(|| self.from.clone())),

@@ -30,15 +30,16 @@ Without a scene file packgen runs its embedded default scene (the seed report's)
 `packgen report FILE.h5` prints a finished packing's trace and writes its plots.
 `packgen export FILE.h5 --format lammps|yade|csv|vtk -o OUT` converts a packing for a DEM
 code or viewer (see `packgen export --help`).
-`packgen resume CHECKPOINT [-o OUT]` continues a killed relaxation from its checkpoint
-alone (see `packgen resume --help`).
+`packgen resume CHECKPOINT [-o OUT]` continues a killed deletion or relaxation from its
+checkpoint alone (see `packgen resume --help`).
 
 Run on many ranks with `mpirun -n N packgen SCENE` (add --bind-to none so each rank can
 use several threads). The output is one HDF5 file plus an XDMF sidecar for ParaView.
 
-Checkpoints: `packgen SCENE --checkpoint-every SECONDS` writes the relaxation's state to
-OUTPUT.ckpt (atomically, after the first iteration that ends SECONDS of wall time after the
-previous one); after a kill, `packgen resume OUTPUT.ckpt` (or `packgen SCENE --resume`,
+Checkpoints: `packgen SCENE --checkpoint-every SECONDS` writes the state of the deletion
+(algorithms 1, 2, priority: after the first round that ends SECONDS of wall time after the
+previous checkpoint) or of the relaxation (after the first such iteration) to OUTPUT.ckpt,
+atomically; after a kill, `packgen resume OUTPUT.ckpt` (or `packgen SCENE --resume`,
 same scene) continues from it on any number of ranks and writes the same bits as an
 uninterrupted run, then removes the checkpoint.
 Exit status: 0 done, 2 bad input, 3 target not reached, 1 other failure.";
@@ -142,17 +143,18 @@ pub struct Cli {
     /// shared among its ranks (2 ranks on 8 cores: 4 each)].
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
-    /// Relaxation: write a checkpoint after the first iteration that ends SECONDS of
-    /// wall time after the previous checkpoint (or the start), a number in [0, 1e9]
+    /// Deletion and relaxation: write a checkpoint after the first deletion round or
+    /// relaxation iteration that ends SECONDS of wall time after the previous
+    /// checkpoint (or the start of the stage), a number in [0, 1e9]
     /// (e.g. 600 or 0.5; 0: none) [default: 0]. A run killed later (a scheduler's time
     /// limit) continues from it with `packgen resume CHECKPOINT`.
     #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
     pub checkpoint_every: Option<String>,
-    /// Relaxation: the checkpoint file written by --checkpoint-every and read by
+    /// Deletion and relaxation: the checkpoint file written by --checkpoint-every and read by
     /// --resume [default: the output path + .ckpt].
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
-    /// Continue a relaxation from its checkpoint (--checkpoint) instead of starting
+    /// Continue a deletion or relaxation from its checkpoint (--checkpoint) instead of starting
     /// it: give the same scene and options (-o, --force, -q, --threads,
     /// --checkpoint-every, --mpiio-hint and the rank count may differ; any other key
     /// that differs is refused, exit 2). The output is the same bits as an uninterrupted run's.

@@ -29,11 +29,26 @@ fn band(s: u8) -> u8 {
 /// Runs algorithm 1 over the held candidates; `states` gets `DELETED` on
 /// every candidate removed. Returns the halo exchange rounds used.
 pub fn run(ctx: &Context, states: &mut [u8]) -> u64 {
-    let bands = bands(ctx);
+    run_from(ctx, states, 0, 0, |_, _, _| Ok(())).expect("the callback does not fail")
+}
+
+/// Runs algorithm 1 from band `first_band` on, the earlier bands decided
+/// in `states` (a resumed run: `DECIDED`, and `DELETED` on those removed;
+/// the later bands' states clear) after `rounds` halo exchange rounds.
+/// `after_band(band, rounds so far, states)` sees the states once each
+/// band is decided (their bits above [`STATE_BITS`] are the bands' labels).
+/// Returns the halo exchange rounds used in all.
+pub fn run_from(
+    ctx: &Context,
+    states: &mut [u8],
+    first_band: u8,
+    mut rounds: u64,
+    mut after_band: impl FnMut(u8, u64, &[u8]) -> crate::Result<()>,
+) -> crate::Result<u64> {
+    let bands = band_count(ctx);
     label_bands(ctx, states, bands);
     let alive = |s: u8| s & state::DELETED == 0;
-    let mut rounds = 0;
-    for b in 0..bands {
+    for b in first_band..bands {
         rounds += ctx.decide(
             states,
             |s| alive(s) && band(s) == b,
@@ -58,18 +73,21 @@ pub fn run(ctx: &Context, states: &mut [u8]) -> u64 {
                 }
             },
         );
+        after_band(b, rounds, states)?;
     }
-    let mask = (1u8 << BAND_SHIFT) - 1;
-    states.par_iter_mut().for_each(|s| *s &= mask);
-    rounds
+    states.par_iter_mut().for_each(|s| *s &= STATE_BITS);
+    Ok(rounds)
 }
+
+/// The bits of a state that are not the band's label.
+pub const STATE_BITS: u8 = (1u8 << BAND_SHIFT) - 1;
 
 /// The number of bands: a power of two near the square root of the mean
 /// candidates per cell, where a gather's kept spheres and its band's
 /// candidates cost about the same (measured best: 4 bands at insertion
 /// fraction 5, 8 at 20). It changes the work, never the result, but it is
 /// the same on every rank since the band bits travel with the halo states.
-fn bands(ctx: &Context) -> u8 {
+pub fn band_count(ctx: &Context) -> u8 {
     let owned = ctx.store.owned(ctx.plan).len() as u64;
     let candidates = ctx.comm.sum_u64(owned) as f64;
     let cells = ctx.plan.grid.cells() as f64;

@@ -81,14 +81,17 @@ fn wide_counts(ctx: &Context) -> bool {
     27 * most >= u16::MAX as usize
 }
 
-/// Runs algorithm 2 from threshold `start` (None: the largest count present).
-/// `after_round` sees each round's figures as it ends.
+/// Runs algorithm 2 from threshold `start` (None: the largest count present),
+/// over the candidates `states` leaves (a resumed run starts from the
+/// states after a round: the counts are counted from them).
+/// `after_round` sees each round's figures and states as it ends; an error
+/// it returns ends the run.
 pub fn run(
     ctx: &Context,
     states: &mut [u8],
     start: Option<u32>,
-    after_round: impl FnMut(Round, &[u8]),
-) {
+    after_round: impl FnMut(Round, &[u8]) -> crate::Result<()>,
+) -> crate::Result<()> {
     if wide_counts(ctx) {
         run_with::<AtomicU32>(ctx, states, start, after_round)
     } else {
@@ -100,8 +103,8 @@ fn run_with<C: Count>(
     ctx: &Context,
     states: &mut [u8],
     start: Option<u32>,
-    mut after_round: impl FnMut(Round, &[u8]),
-) {
+    mut after_round: impl FnMut(Round, &[u8]) -> crate::Result<()>,
+) -> crate::Result<()> {
     let plan = ctx.plan;
     let owned = ctx.store.owned(plan);
     let alive = |s: u8| s & state::DELETED == 0;
@@ -229,8 +232,9 @@ fn run_with<C: Count>(
             deleted_volume: ctx.comm.sum_u128(volume),
             overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
         };
-        after_round(round, states);
+        after_round(round, states)?;
         // Skip thresholds no candidate reaches.
         m = (m - 1).min(ctx.comm.max_u64(top as u64) as u32);
     }
+    Ok(())
 }

@@ -13,6 +13,7 @@
 //!   of decreasing threshold, counts updated as particles go);
 //! * [`to_target`]: random deletion down to a target packing fraction.
 
+pub mod checkpoint;
 pub mod greedy;
 pub mod levels;
 pub mod min_overlaps;
@@ -338,7 +339,7 @@ mod tests {
             1 => {
                 greedy::run(&ctx, &mut states);
             }
-            _ => min_overlaps::run(&ctx, &mut states, None, |_, _| {}),
+            _ => min_overlaps::run(&ctx, &mut states, None, |_, _| Ok(())).unwrap(),
         }
         (0..spheres.len())
             .filter(|&k| states[row_of[k]] & state::DELETED == 0)
@@ -445,7 +446,7 @@ mod tests {
             }
         }
         let mut states = vec![0u8; n];
-        min_overlaps::run(&ctx, &mut states, None, |_, _| {});
+        min_overlaps::run(&ctx, &mut states, None, |_, _| Ok(())).unwrap();
         assert_eq!(
             alive,
             states

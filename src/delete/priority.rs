@@ -12,9 +12,13 @@ fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
 }
 
-/// Runs the rounds; `after_round(round, kept so far this round, deleted this round, states)`.
-pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u64, &[u8])) {
-    let n = ctx.store.len();
+/// Runs the rounds; `after_round(round, deleted this round, states)` sees
+/// each round's end (an error it returns ends the run).
+pub fn run(
+    ctx: &Context,
+    states: &mut [u8],
+    after_round: impl FnMut(u64, u64, &[u8]) -> crate::Result<()>,
+) -> crate::Result<()> {
     // Particles already deleted are decided; the rest start undecided.
     for s in states.iter_mut() {
         if *s & state::DELETED != 0 {
@@ -23,9 +27,22 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
             *s &= !state::DECIDED;
         }
     }
+    resume(ctx, states, 0, after_round)
+}
+
+/// Runs the rounds after round `done`, from the states it left (`DECIDED`
+/// on the kept and the deleted, `DELETED` on the deleted): a round depends
+/// on nothing else.
+pub fn resume(
+    ctx: &Context,
+    states: &mut [u8],
+    done: u64,
+    mut after_round: impl FnMut(u64, u64, &[u8]) -> crate::Result<()>,
+) -> crate::Result<()> {
+    let n = ctx.store.len();
     let mut degree = vec![0u32; n];
     let mut work = ctx.owned_where(|i| undecided(states[i]));
-    let mut round = 0;
+    let mut round = done;
     loop {
         round += 1;
         let snapshot: &[u8] = states;
@@ -86,7 +103,7 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         work.retain(|&i| undecided(states[i as usize]));
         let deleted = ctx.comm.sum_u64(doomed.len() as u64);
-        after_round(round, deleted, states);
+        after_round(round, deleted, states)?;
         if ctx.comm.sum_u64(work.len() as u64) == 0 {
             break;
         }
@@ -94,4 +111,5 @@ pub fn run(ctx: &Context, states: &mut [u8], mut after_round: impl FnMut(u64, u6
     for s in states.iter_mut() {
         *s &= !state::DECIDED;
     }
+    Ok(())
 }

@@ -26,30 +26,13 @@
 
 use super::descent::{Minimiser, Stall};
 use super::fire::Fire;
+use crate::checkpoint::{check_record, Checkpointing};
 use crate::comm::Comm;
 use crate::error::{Error, Result};
 use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use crate::trace::{RunTrace, StageTrace};
 use crate::write::{self, CheckpointRecord, CheckpointRows};
-use std::path::PathBuf;
-
-/// What a run checkpoints, and where (identical on every rank).
-#[derive(Debug, Clone)]
-pub struct Checkpointing {
-    /// A checkpoint after the first iteration that ends this many seconds
-    /// (rank 0's clock) after the previous one.
-    pub every: f64,
-    pub path: PathBuf,
-    /// The resolved scene (`Scene::to_toml`).
-    pub scene: String,
-    /// The stages before relaxation (insert, to_target).
-    pub prior: RunTrace,
-    /// Candidates inserted (for the summary).
-    pub candidates: u64,
-    /// MPI-IO hints for the checkpoint writes (the scene's `mpiio_hint`).
-    pub hints: Vec<(String, String)>,
-}
 
 /// Where in the schedule a resumed relaxation continues.
 #[derive(Debug, Clone, Copy)]
@@ -246,7 +229,8 @@ pub(super) fn write<P: FnMut(&str)>(
         state: encode(&state, c.candidates),
         trace,
     };
-    write::write_checkpoint(&c.path, m.comm, &rows, &record, &c.hints)
+    let body = write::CheckpointBody::Particles(rows);
+    write::write_checkpoint(&c.path, m.comm, &body, &record, &c.hints)
 }
 
 /// Reads the checkpoint at `path` for this rank's planes of `plan`, after
@@ -298,16 +282,7 @@ fn read_local(
     let planes = plan.first_plane..plan.end_plane;
     let grid = (plan.grid.planes(), plan.grid.plane_cells());
     let (record, data) = write::read_checkpoint(path, &KEYS, planes, grid)?;
-    check_version(&record.packgen_version, path)?;
-    if let Some(d) = crate::scene::differing_key(&record.scene, scene) {
-        return Err(Error::invalid(
-            d.field(),
-            format!(
-                "{} differs from the checkpoint's {} ({}): resume with the scene the checkpoint was written for, or start again",
-                d.now, d.then, path.display()
-            ),
-        ));
-    }
+    check_record(&record, scene, path)?;
     let values: Vec<u64> = record.state.iter().map(|(_, v)| *v).collect();
     let (state, candidates) = decode(&values);
     let mut trace = record.trace;
@@ -383,45 +358,6 @@ fn binning(plan: &Plan, position: &[[f64; 3]], counts: &[u32]) -> Option<Vec<u32
         cell_start[c + 1] += cell_start[c];
     }
     Some(cell_start)
-}
-
-/// Refuses a checkpoint written by another packgen version (which may
-/// compute other bits).
-fn check_version(written_by: &str, path: &std::path::Path) -> Result<()> {
-    let version = env!("CARGO_PKG_VERSION");
-    if written_by == version {
-        return Ok(());
-    }
-    Err(Error::Input {
-        path: path.to_path_buf(),
-        message: format!(
-            "written by packgen {written_by}, this is packgen {version}: start the run again"
-        ),
-    })
-}
-
-/// The resolved scene (TOML) the checkpoint at `path` was written for,
-/// after checking that it is a checkpoint of this version. Every rank gets
-/// the same `Ok` or `Err`. Collective.
-pub fn read_scene(path: &std::path::Path, comm: &dyn Comm) -> Result<String> {
-    let local = (|| {
-        if !path.is_file() {
-            return Err(Error::Input {
-                path: path.to_path_buf(),
-                message: "no checkpoint here (write one with --checkpoint-every SECONDS)".into(),
-            });
-        }
-        let (scene, version) = write::read_checkpoint_scene(path)?;
-        check_version(&version, path)?;
-        Ok(scene)
-    })();
-    if comm.any(local.is_err()) {
-        return Err(local.err().unwrap_or_else(|| Error::Input {
-            path: path.to_path_buf(),
-            message: "not a usable packgen checkpoint (on another rank)".into(),
-        }));
-    }
-    local
 }
 
 #[cfg(test)]

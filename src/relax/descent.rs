@@ -13,10 +13,11 @@
 //! Every decision (stop, re-bin, stall) is taken on global maxima or exact
 //! integer sums, so every rank takes the same one.
 
-use super::checkpoint::{self, Checkpointing, State};
+use super::checkpoint::{self, State};
 use super::fire::Fire;
 use super::forces::{self, Overlaps};
 use super::{migrate, Geometry, Work, PROGRESS_EVERY, ROW_EVERY};
+use crate::checkpoint::Checkpointing;
 use crate::comm::Comm;
 use crate::ghost;
 use crate::particles::Particles;

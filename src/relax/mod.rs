@@ -366,7 +366,7 @@ pub fn relax_with(
     params: &RelaxParams,
     clock: &mut StageClock,
     mut progress: impl FnMut(&str),
-    checkpoint: Option<&checkpoint::Checkpointing>,
+    checkpoint: Option<&crate::checkpoint::Checkpointing>,
 ) -> crate::Result<RelaxOutcome> {
     let owned = particles.owned(plan);
     let n_global = comm.sum_u64(owned.len() as u64);
@@ -416,7 +416,7 @@ pub fn resume(
     params: &RelaxParams,
     clock: &mut StageClock,
     mut progress: impl FnMut(&str),
-    checkpoint: Option<&checkpoint::Checkpointing>,
+    checkpoint: Option<&crate::checkpoint::Checkpointing>,
 ) -> crate::Result<RelaxOutcome> {
     let checkpoint::Resumed {
         particles: store,

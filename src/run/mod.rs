@@ -4,9 +4,8 @@
 //! relaxation pipeline, with its checkpoints and `--resume`, is in
 //! `relaxation.rs`; the size checks before allocating in `size.rs`.
 
-use crate::candidates::{self, Candidates};
 use crate::comm::Comm;
-use crate::delete::{greedy, min_overlaps, priority, state, to_target, Context};
+use crate::delete::{state, to_target};
 use crate::error::{Error, Result};
 use crate::ghost;
 use crate::grid::CellGrid;
@@ -15,13 +14,14 @@ use crate::measure::{self, Stats};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
 use crate::psd::passing::{passing_text, summary_passing, Passing};
-use crate::refill;
 use crate::scene::{Algorithm, Scene};
 use crate::trace::{RunTrace, StageClock};
-use crate::write::{self, FileAttributes, LocalParticles, RadiusColumn};
+use crate::write::{self, CheckpointKind, FileAttributes, LocalParticles, RadiusColumn};
 
+mod deletion;
 mod relaxation;
 mod size;
+use deletion::{resume_deletion, run_deletion_pipeline};
 use relaxation::{resume_relaxation, run_relaxation};
 pub use size::*;
 
@@ -70,39 +70,72 @@ impl Progress {
 /// names no algorithm and whose target deletion cannot reach is relaxed.
 pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
     let progress = Progress::new(comm, scene.options.quiet);
+    let relaxed = || Scene {
+        algorithm: Algorithm::Relax,
+        ..scene.clone()
+    };
+    // A deletion short of the target goes on to relaxation when allowed.
+    let or_relax = |run: Result<Summary>, may_relax: bool| match run {
+        Err(Error::TargetNotReached { message, .. }) if may_relax => {
+            progress.say(|| format!("{message}: switching to relaxation"));
+            run_relaxation(&relaxed(), comm, &progress)
+        }
+        other => other,
+    };
     if scene.options.resume {
-        return match scene.algorithm {
-            Algorithm::Relax => resume_relaxation(scene, comm, &progress),
-            // Such a scene relaxes after deletion falls short of its target.
-            _ if !scene.algorithm_given && scene.target_fraction.is_some() => {
-                let relaxed = Scene {
-                    algorithm: Algorithm::Relax,
-                    ..scene.clone()
-                };
-                resume_relaxation(&relaxed, comm, &progress)
-            }
-            other => Err(Error::invalid(
-                "resume (--resume)",
-                format!(
-                    "only a relaxation can be resumed; this scene runs algorithm {}",
-                    other.name()
-                ),
-            )),
+        let path = scene
+            .resume_from()
+            .expect("a resumed run has a checkpoint to read");
+        let deletion = write::checkpoint_kind(path) == Some(CheckpointKind::Deletion);
+        // A scene that may relax resumes its relaxation unless the
+        // checkpoint is its deletion's; another resumes its deletion (and
+        // is told what is wrong with a checkpoint that is not one).
+        let may_relax = !scene.algorithm_given && scene.target_fraction.is_some();
+        return if comm.any(deletion) || !(scene.algorithm == Algorithm::Relax || may_relax) {
+            let (run, may_relax) = resume_deletion(scene, comm, &progress);
+            or_relax(run, may_relax)
+        } else if scene.algorithm == Algorithm::Relax {
+            resume_relaxation(scene, comm, &progress)
+        } else {
+            resume_relaxation(&relaxed(), comm, &progress)
         };
     }
     if scene.algorithm == Algorithm::Relax {
         return run_relaxation(scene, comm, &progress);
     }
-    match run_deletion_pipeline(scene, comm, &progress) {
-        Err(Error::TargetNotReached { message, .. }) if !scene.algorithm_given => {
-            progress.say(|| format!("{message}: switching to relaxation"));
-            let relaxed = Scene {
-                algorithm: Algorithm::Relax,
-                ..scene.clone()
-            };
-            run_relaxation(&relaxed, comm, &progress)
+    or_relax(
+        run_deletion_pipeline(scene, comm, &progress),
+        !scene.algorithm_given,
+    )
+}
+
+/// What a run of `scene` checkpoints (None: no checkpoints), after the
+/// stages in `trace`, `candidates` inserted.
+fn checkpointing(
+    scene: &Scene,
+    trace: &RunTrace,
+    candidates: u64,
+) -> Option<crate::checkpoint::Checkpointing> {
+    (scene.checkpoint_every > 0.0).then(|| crate::checkpoint::Checkpointing {
+        every: scene.checkpoint_every,
+        path: scene.checkpoint.clone(),
+        scene: scene.to_toml(),
+        prior: trace.clone(),
+        candidates,
+        hints: scene.mpiio_hint.clone(),
+    })
+}
+
+/// Removes the checkpoint written and the one resumed from, once the
+/// packing is written: they have done their work.
+fn remove_checkpoints(scene: &Scene, comm: &dyn Comm) {
+    if comm.rank() == 0 {
+        if scene.checkpoint_every > 0.0 || scene.options.resume {
+            let _ = std::fs::remove_file(&scene.checkpoint);
         }
-        other => other,
+        if let Some(read) = scene.resume_from() {
+            let _ = std::fs::remove_file(read);
+        }
     }
 }
 
@@ -156,84 +189,6 @@ fn plan_and_insert<S: CellRows>(
     });
     clock.finish(trace);
     Ok((plan, particles, inserted.0))
-}
-
-/// insert -> delete -> (refill) -> (random deletion to the target).
-fn run_deletion_pipeline(scene: &Scene, comm: &dyn Comm, progress: &Progress) -> Result<Summary> {
-    let mut trace = RunTrace::default();
-    let (plan, store, candidates) = plan_and_insert(
-        scene,
-        comm,
-        progress,
-        2.0 * scene.sizes.r_max(),
-        scene.insertion_fraction,
-        deletion_bytes_per_candidate_of(scene),
-        &mut trace,
-        candidates::insert,
-    )?;
-    let mut states = crate::error::try_filled(store.len(), 0u8, "the deletion states")?;
-    crate::fault::at_stage(comm, "delete")?;
-    run_deletion(
-        scene,
-        &plan,
-        &store,
-        comm,
-        &mut states,
-        &mut trace,
-        progress,
-    )?;
-    let mut particles = store.survivors(&plan, |i| states[i] & state::DELETED == 0)?;
-    drop(states);
-    drop(store);
-
-    if scene.refill > 0 {
-        progress.stage("refill");
-        crate::fault::at_stage(comm, "refill")?;
-        let mut clock = StageClock::start("refill");
-        let added = refill::refill(
-            &plan,
-            comm,
-            &mut particles,
-            &scene.sizes,
-            scene.seed,
-            scene.refill,
-        )?;
-        let st = measure::measure_fraction(&plan, &particles, comm, |_| true);
-        clock.row_partial(st.0, st.1, None, None, added);
-        progress.say(|| {
-            format!(
-                "refill: added {added}, {} particles, packing fraction {:.4}, {:.2} s",
-                st.0,
-                st.1,
-                clock.elapsed()
-            )
-        });
-        clock.finish(&mut trace);
-    }
-
-    let target_reached = match scene.target_fraction {
-        Some(target) => Some(reduce_to_target(
-            scene,
-            target,
-            to_target::Side::AtMost,
-            &plan,
-            &mut particles,
-            comm,
-            &mut trace,
-            progress,
-        )?),
-        None => None,
-    };
-    finish(
-        scene,
-        &plan,
-        &particles,
-        comm,
-        trace,
-        candidates,
-        target_reached,
-        progress,
-    )
 }
 
 /// measure -> write -> summary.
@@ -341,62 +296,6 @@ fn reduce_to_target(
     });
     clock.finish(trace);
     Ok(true)
-}
-
-fn run_deletion(
-    scene: &Scene,
-    plan: &Plan,
-    particles: &Candidates,
-    comm: &dyn Comm,
-    states: &mut [u8],
-    trace: &mut RunTrace,
-    progress: &Progress,
-) -> Result<()> {
-    progress.stage("delete");
-    let mut clock = StageClock::start("delete");
-    let ctx = Context::new(plan, particles, comm, scene.overlap_threshold, scene.seed)?;
-    if let Some(search) = ctx.level_search() {
-        let n = search.levels().len();
-        progress.say(|| format!("delete: conflict search on {n} levels of cells"));
-    }
-    let alive = |s: &[u8], i: usize| s[i] & state::DELETED == 0;
-    match scene.algorithm {
-        Algorithm::Greedy => {
-            let rounds = greedy::run(&ctx, states);
-            let st = measure::measure_fraction(plan, particles, comm, |i| alive(states, i));
-            clock.row_partial(st.0, st.1, None, None, rounds);
-            progress.say(|| format!("delete (algorithm 1): {} particles, packing fraction {:.4}, {rounds} exchange round(s)", st.0, st.1));
-        }
-        Algorithm::MinOverlaps => {
-            // The running count and volume, exact: the same figures as a
-            // pass over every candidate after each round.
-            let mut left = measure::measure_fixed(plan, particles, comm, |i| alive(states, i));
-            min_overlaps::run(&ctx, states, scene.min_overlaps, |round, _| {
-                left = (left.0 - round.deleted, left.1 - round.deleted_volume);
-                let st = (left.0, measure::fraction_of(left.1));
-                clock.row_partial(
-                    st.0,
-                    st.1,
-                    Some(round.overlapping_pairs),
-                    None,
-                    round.deleted,
-                );
-                progress.say(|| {
-                    format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
-                });
-            });
-        }
-        Algorithm::Relax => unreachable!("relaxation runs its own pipeline"),
-        Algorithm::Priority => {
-            priority::run(&ctx, states, |round, deleted, s| {
-                let st = measure::measure_fraction(plan, particles, comm, |i| alive(s, i));
-                clock.row_partial(st.0, st.1, None, None, deleted);
-                progress.say(|| format!("delete (priority): round {round:>3}: deleted {deleted:>10}, {} undecided or kept, packing fraction {:.4}", st.0, st.1));
-            });
-        }
-    }
-    clock.finish(trace);
-    Ok(())
 }
 
 fn write_output(

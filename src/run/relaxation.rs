@@ -5,7 +5,8 @@
 //! written.
 
 use super::{check_relax_size, relax_cell_diameter, relax_draw, relax_insert};
-use super::{finish, plan_and_insert, reduce_to_target, Progress, Summary};
+use super::{checkpointing, finish, plan_and_insert, reduce_to_target, remove_checkpoints};
+use super::{Progress, Summary};
 use crate::comm::Comm;
 use crate::delete::to_target;
 use crate::error::{Error, Result};
@@ -89,23 +90,6 @@ fn relax_params(scene: &Scene) -> relax::RelaxParams {
         seed: scene.seed,
         growth_steps: scene.growth_steps,
     }
-}
-
-/// What a relaxation of `scene` checkpoints (None: no checkpoints), after
-/// the stages in `trace`.
-fn checkpointing(
-    scene: &Scene,
-    trace: &RunTrace,
-    candidates: u64,
-) -> Option<relax::checkpoint::Checkpointing> {
-    (scene.checkpoint_every > 0.0).then(|| relax::checkpoint::Checkpointing {
-        every: scene.checkpoint_every,
-        path: scene.checkpoint.clone(),
-        scene: scene.to_toml(),
-        prior: trace.clone(),
-        candidates,
-        hints: scene.mpiio_hint.clone(),
-    })
 }
 
 /// The plan of a relaxation -> the checkpoint read for this rank count ->
@@ -203,14 +187,6 @@ fn end_relaxation(
         Some(outcome.converged),
         progress,
     )?;
-    if comm.rank() == 0 {
-        // The packing is written: the checkpoints have done their work.
-        if scene.checkpoint_every > 0.0 || scene.options.resume {
-            let _ = std::fs::remove_file(&scene.checkpoint);
-        }
-        if let Some(read) = scene.resume_from() {
-            let _ = std::fs::remove_file(read);
-        }
-    }
+    remove_checkpoints(scene, comm);
     Ok(summary)
 }

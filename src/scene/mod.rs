@@ -155,9 +155,10 @@ pub struct SceneInput {
     /// About this many spheres: sizes the box (`box` gives its proportions).
     pub count: Option<Number>,
     pub growth_steps: Option<i64>,
-    /// Relaxation: a checkpoint every this many seconds of wall time (0: none).
+    /// Deletion and relaxation: a checkpoint every this many seconds of wall
+    /// time (0: none).
     pub checkpoint_every: Option<Number>,
-    /// Relaxation: the checkpoint file (default: the output + `.ckpt`).
+    /// Deletion and relaxation: the checkpoint file (default: the output + `.ckpt`).
     pub checkpoint: Option<PathBuf>,
     /// MPI-IO hints for the collective write (see the `hints` module).
     pub mpiio_hint: Option<HintsInput>,
@@ -260,8 +261,9 @@ pub struct RunOptions {
     pub force: bool,
     /// No progress or summary.
     pub quiet: bool,
-    /// Continue the relaxation from a checkpoint (`--resume`, or
-    /// `packgen resume`; see `crate::relax::checkpoint`).
+    /// Continue the deletion or relaxation from a checkpoint (`--resume`,
+    /// or `packgen resume`; see `crate::delete::checkpoint` and
+    /// `crate::relax::checkpoint`).
     pub resume: bool,
     /// The checkpoint a resumed run reads (`packgen resume CHECKPOINT`;
     /// None: the scene's `checkpoint`, as `--resume` reads).
@@ -297,10 +299,11 @@ pub struct Scene {
     /// Relaxation: growth steps to the final radii (0: none; by default
     /// chosen from the target).
     pub growth_steps: u64,
-    /// Relaxation: a checkpoint after the first iteration that ends this
-    /// many seconds of wall time after the previous one (0: none).
+    /// Deletion and relaxation: a checkpoint after the first round or
+    /// iteration that ends this many seconds of wall time after the
+    /// previous one (0: none).
     pub checkpoint_every: f64,
-    /// Relaxation: where the checkpoint is written and resumed from.
+    /// Deletion and relaxation: where the checkpoint is written and resumed from.
     pub checkpoint: PathBuf,
     /// MPI-IO hints (key, value) for the collective writes of the packing
     /// and the checkpoints; not recorded (they change no bit written).

@@ -3,6 +3,8 @@
 //!
 //! # File layout
 //!
+//! A relaxation's checkpoint holds its spheres:
+//!
 //! ```text
 //! /particles/position     (N, 3) f64   canonical order (cell along the slab axis, then id)
 //! /particles/id           (N)    u64
@@ -11,14 +13,29 @@
 //! /particles/plane_count  (P)    u64   rows per cell plane: plane p's rows follow plane p-1's
 //! /particles/cell_count   (C)    u32   rows per cell (global cell order): the cell each row
 //!                                      is binned in, which may lag behind its centre
+//! ```
+//!
+//! A deletion's checkpoint holds one state byte per candidate instead (the
+//! candidates themselves are a function of the scene, and are drawn again):
+//!
+//! ```text
+//! /candidates/state       (N)    u8    canonical order (global cell order, then the
+//!                                      candidate's index in its cell)
+//! /candidates/plane_count (P)    u64   candidates per cell plane
+//! ```
+//!
+//! Both kinds also hold:
+//!
+//! ```text
 //! /diagnostics/<stage>    the trace so far, as in a packing file
-//! root attributes         format = "packgen checkpoint 1", packgen_version, scene (TOML),
+//! root attributes         format = "packgen checkpoint 2", packgen_version, scene (TOML),
 //!                         stage_seconds (f64 per stage), state_<name> (u64 each)
 //! ```
 //!
 //! The rows are in the order of the cells they are binned in (then id),
 //! so the rows of a range of planes are one range of rows: a rank of any
-//! later run reads exactly its own planes and cells ([`read_checkpoint`]). The state is a list of named `u64` values (floats
+//! later run reads exactly its own planes and cells (`read_checkpoint`,
+//! `read_candidate_states`). The state is a list of named `u64` values (floats
 //! as their bits), so it round-trips exactly; this module does not know
 //! what they mean (`crate::relax::checkpoint` does).
 //!
@@ -32,7 +49,6 @@ use std::fs;
 use std::ops::Range;
 use std::path::Path;
 
-use hdf5::types::VarLenUnicode;
 use hdf5::File;
 
 use super::signals::Cleanup;
@@ -43,7 +59,7 @@ use super::{
 };
 use crate::comm::Comm;
 use crate::error::{Error, Result};
-use crate::trace::{RunTrace, StageTrace, TraceRow};
+use crate::trace::RunTrace;
 
 /// The `format` attribute of a checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "packgen checkpoint 2";
@@ -63,6 +79,56 @@ pub struct CheckpointRows<'a> {
     pub first_plane: usize,
     /// Planes of the whole grid.
     pub planes: usize,
+}
+
+/// One rank's candidate states of a deletion checkpoint, in the order of
+/// their cells.
+#[derive(Debug, Clone, Copy)]
+pub struct StateRows<'a> {
+    /// The states of this rank's owned candidates.
+    pub state: &'a [u8],
+    /// The bits of a state that are written (the rest are cleared).
+    pub mask: u8,
+    /// Candidates of each of this rank's planes, from plane `first_plane` on.
+    pub plane_counts: &'a [u64],
+    pub first_plane: usize,
+    /// Planes of the whole grid.
+    pub planes: usize,
+}
+
+/// What a checkpoint holds besides its record: a relaxation's spheres or a
+/// deletion's candidate states.
+#[derive(Debug, Clone, Copy)]
+pub enum CheckpointBody<'a> {
+    Particles(CheckpointRows<'a>),
+    Candidates(StateRows<'a>),
+}
+
+impl CheckpointBody<'_> {
+    /// Rows this rank writes, and cell counts (none for candidates).
+    fn lengths(&self) -> (usize, usize) {
+        match self {
+            CheckpointBody::Particles(rows) => (rows.position.len(), rows.cell_counts.len()),
+            CheckpointBody::Candidates(rows) => (rows.state.len(), 0),
+        }
+    }
+
+    /// True when the columns agree with each other.
+    fn consistent(&self) -> bool {
+        match self {
+            CheckpointBody::Particles(rows) => {
+                let n = rows.position.len();
+                rows.id.len() == n
+                    && rows.velocity.len() == n
+                    && rows.radius.is_none_or(|r| r.len() == n)
+                    && rows.plane_counts.iter().sum::<u64>() == n as u64
+                    && rows.cell_counts.iter().map(|&c| u64::from(c)).sum::<u64>() == n as u64
+            }
+            CheckpointBody::Candidates(rows) => {
+                rows.plane_counts.iter().sum::<u64>() == rows.state.len() as u64
+            }
+        }
+    }
 }
 
 /// What a checkpoint records besides the rows (identical on every rank).
@@ -95,7 +161,7 @@ pub struct CheckpointData {
 pub fn write_checkpoint(
     path: &Path,
     comm: &dyn Comm,
-    rows: &CheckpointRows,
+    body: &CheckpointBody,
     record: &CheckpointRecord,
     hints: &[(String, String)],
 ) -> Result<()> {
@@ -103,25 +169,20 @@ pub fn write_checkpoint(
         path: path.to_path_buf(),
         message,
     };
-    let n = rows.position.len();
-    let consistent = rows.id.len() == n
-        && rows.velocity.len() == n
-        && rows.radius.is_none_or(|r| r.len() == n)
-        && rows.plane_counts.iter().sum::<u64>() == n as u64
-        && rows.cell_counts.iter().map(|&c| u64::from(c)).sum::<u64>() == n as u64;
-    if comm.any(!consistent) {
+    if comm.any(!body.consistent()) {
         return Err(fail("inconsistent checkpoint columns".into()));
     }
     let tmp = temporary_path(path)?;
     let cleanup = Cleanup::install([&tmp, &tmp], [&tmp, &tmp], comm.rank());
+    let (n, n_cells) = body.lengths();
     let layout = Layout::new(comm, n);
-    let cells = Layout::new(comm, rows.cell_counts.len());
+    let cells = Layout::new(comm, n_cells);
     let stages = Stages {
         names: stage_names(&record.trace),
         seconds: root_seconds(comm, &record.trace),
     };
     write_temporary(&tmp, comm, &layout, hints, "checkpoint write", |file| {
-        fill(file, (&layout, &cells), rows, record, &stages)
+        fill(file, (&layout, &cells), body, record, &stages)
     })
     .map_err(fail)?;
     let renamed = if layout.root {
@@ -145,49 +206,19 @@ pub fn write_checkpoint(
 /// as `cells`), diagnostics and record. Collective.
 fn fill(
     file: &File,
-    (layout, cells): (&Layout, &Layout),
-    rows: &CheckpointRows,
+    layouts: (&Layout, &Layout),
+    body: &CheckpointBody,
     record: &CheckpointRecord,
     stages: &Stages,
 ) -> hdf5::Result<()> {
-    let xfer = Transfer::new(layout.collective)?;
-    let n = layout.total as usize;
+    let xfer = Transfer::new(layouts.0.collective)?;
     // Every handle is closed before the file (MPI-IO refuses to close a
     // file with objects open).
-    {
-        let group = file.create_group("particles")?;
-        let blocks_of = |layout: &Layout, write: &dyn Fn(u64, Range<usize>) -> hdf5::Result<()>| {
-            (0..layout.blocks).try_for_each(|b| {
-                let r = layout.block(b);
-                write(layout.offset + r.start as u64, r)
-            })
-        };
-        let blocks =
-            |write: &dyn Fn(u64, Range<usize>) -> hdf5::Result<()>| blocks_of(layout, write);
-        let ds = column::<f64>(&group, "position", &[n, 3])?;
-        let flat = rows.position.as_flattened();
-        blocks(&|first, r| xfer.write_rows(&ds, first, &flat[3 * r.start..3 * r.end], 3))?;
-        drop(ds);
-        let ds = column::<u64>(&group, "id", &[n])?;
-        blocks(&|first, r| xfer.write_rows(&ds, first, &rows.id[r], 1))?;
-        drop(ds);
-        if let Some(radius) = rows.radius {
-            let ds = column::<f64>(&group, "radius", &[n])?;
-            blocks(&|first, r| xfer.write_rows(&ds, first, &radius[r], 1))?;
-        }
-        let ds = column::<f32>(&group, "velocity", &[n, 3])?;
-        let flat = rows.velocity.as_flattened();
-        blocks(&|first, r| xfer.write_rows(&ds, first, &flat[3 * r.start..3 * r.end], 3))?;
-        drop(ds);
-        let ds = column::<u64>(&group, "plane_count", &[rows.planes])?;
-        xfer.write_rows(&ds, rows.first_plane as u64, rows.plane_counts, 1)?;
-        drop(ds);
-        let ds = column::<u32>(&group, "cell_count", &[cells.total as usize])?;
-        blocks_of(cells, &|first, r| {
-            xfer.write_rows(&ds, first, &rows.cell_counts[r], 1)
-        })?;
+    match body {
+        CheckpointBody::Particles(rows) => fill_particles(file, &xfer, layouts, rows)?,
+        CheckpointBody::Candidates(rows) => fill_candidates(file, &xfer, layouts.0, rows)?,
     }
-    write_diagnostics(file, &xfer, layout, &record.trace, stages)?;
+    write_diagnostics(file, &xfer, layouts.0, &record.trace, stages)?;
     str_attr(file, "format", CHECKPOINT_FORMAT)?;
     str_attr(file, "packgen_version", &record.packgen_version)?;
     str_attr(file, "scene", &record.scene)?;
@@ -198,192 +229,67 @@ fn fill(
     Ok(())
 }
 
-/// Reads the record of the checkpoint at `path` and the rows of `planes`
-/// (of a grid of `n_planes` planes of `plane_cells` cells each), asking for
-/// the state values `keys`. One process, serial HDF5: every rank reads its
-/// own planes.
-pub fn read_checkpoint(
-    path: &Path,
-    keys: &[&str],
-    planes: Range<usize>,
-    (n_planes, plane_cells): (usize, usize),
-) -> Result<(CheckpointRecord, CheckpointData)> {
-    read(path, keys, planes, (n_planes, plane_cells)).map_err(|m| unusable(path, m))
+/// Calls `write(first row in the file, local rows)` for each of the
+/// blocks of `layout` (the same number on every rank: collective).
+fn blocks_of(
+    layout: &Layout,
+    write: &dyn Fn(u64, Range<usize>) -> hdf5::Result<()>,
+) -> hdf5::Result<()> {
+    (0..layout.blocks).try_for_each(|b| {
+        let r = layout.block(b);
+        write(layout.offset + r.start as u64, r)
+    })
 }
 
-/// The scene (TOML) and packgen version the checkpoint at `path` records.
-pub fn read_checkpoint_scene(path: &Path) -> Result<(String, String)> {
-    let head = || {
-        let file = open(path)?;
-        Ok((string(&file, "scene")?, string(&file, "packgen_version")?))
-    };
-    head().map_err(|m| unusable(path, m))
+/// `/particles`: a relaxation's spheres.
+fn fill_particles(
+    file: &File,
+    xfer: &Transfer,
+    (layout, cells): (&Layout, &Layout),
+    rows: &CheckpointRows,
+) -> hdf5::Result<()> {
+    let n = layout.total as usize;
+    let group = file.create_group("particles")?;
+    let blocks = |write: &dyn Fn(u64, Range<usize>) -> hdf5::Result<()>| blocks_of(layout, write);
+    let ds = column::<f64>(&group, "position", &[n, 3])?;
+    let flat = rows.position.as_flattened();
+    blocks(&|first, r| xfer.write_rows(&ds, first, &flat[3 * r.start..3 * r.end], 3))?;
+    drop(ds);
+    let ds = column::<u64>(&group, "id", &[n])?;
+    blocks(&|first, r| xfer.write_rows(&ds, first, &rows.id[r], 1))?;
+    drop(ds);
+    if let Some(radius) = rows.radius {
+        let ds = column::<f64>(&group, "radius", &[n])?;
+        blocks(&|first, r| xfer.write_rows(&ds, first, &radius[r], 1))?;
+    }
+    let ds = column::<f32>(&group, "velocity", &[n, 3])?;
+    let flat = rows.velocity.as_flattened();
+    blocks(&|first, r| xfer.write_rows(&ds, first, &flat[3 * r.start..3 * r.end], 3))?;
+    drop(ds);
+    let ds = column::<u64>(&group, "plane_count", &[rows.planes])?;
+    xfer.write_rows(&ds, rows.first_plane as u64, rows.plane_counts, 1)?;
+    drop(ds);
+    let ds = column::<u32>(&group, "cell_count", &[cells.total as usize])?;
+    blocks_of(cells, &|first, r| {
+        xfer.write_rows(&ds, first, &rows.cell_counts[r], 1)
+    })
 }
 
-fn unusable(path: &Path, message: String) -> Error {
-    Error::Input {
-        path: path.to_path_buf(),
-        message: format!("not a usable packgen checkpoint: {message}"),
-    }
-}
-
-/// The file at `path`, once its format is a checkpoint's.
-fn open(path: &Path) -> std::result::Result<File, String> {
-    let file = File::open(path).map_err(|e| e.to_string())?;
-    let format = string(&file, "format")?;
-    if format != CHECKPOINT_FORMAT {
-        return Err(format!("format {format:?}, expected {CHECKPOINT_FORMAT:?}"));
-    }
-    Ok(file)
-}
-
-/// The string attribute `name` of `file`.
-fn string(file: &File, name: &str) -> std::result::Result<String, String> {
-    file.attr(name)
-        .and_then(|a| a.read_scalar::<VarLenUnicode>())
-        .map(|s| s.as_str().to_owned())
-        .map_err(|e| format!("attribute {name}: {e}"))
-}
-
-fn read(
-    path: &Path,
-    keys: &[&str],
-    planes: Range<usize>,
-    (n_planes, plane_cells): (usize, usize),
-) -> std::result::Result<(CheckpointRecord, CheckpointData), String> {
-    let file = open(path)?;
-    let string = |name: &str| string(&file, name);
-    let mut state = Vec::with_capacity(keys.len());
-    for key in keys {
-        let name = format!("state_{key}");
-        let v = file
-            .attr(&name)
-            .and_then(|a| a.read_scalar::<u64>())
-            .map_err(|e| format!("attribute {name}: {e}"))?;
-        state.push((key.to_string(), v));
-    }
-    let seconds: Vec<f64> = file
-        .attr("stage_seconds")
-        .and_then(|a| a.read_raw::<f64>())
-        .map_err(|e| format!("attribute stage_seconds: {e}"))?;
-    let stages = super::read::diagnostics(&file)?;
-    if stages.len() != seconds.len() {
-        return Err(format!(
-            "{} stage times for {} traced stages",
-            seconds.len(),
-            stages.len()
-        ));
-    }
-    let trace = RunTrace {
-        stages: stages
-            .into_iter()
-            .zip(seconds)
-            .map(|((name, rows), seconds)| StageTrace {
-                name,
-                seconds,
-                rows: rows.iter().map(trace_row).collect(),
-            })
-            .collect(),
-    };
-    let record = CheckpointRecord {
-        scene: string("scene")?,
-        packgen_version: string("packgen_version")?,
-        state,
-        trace,
-    };
-
-    let ds = |name: &str| file.dataset(name).map_err(|e| format!("/{name}: {e}"));
-    let counts = ds("particles/plane_count")?;
-    if counts.shape() != [n_planes] {
-        return Err(format!(
-            "/particles/plane_count has shape {:?}, this scene's grid has {n_planes} planes",
-            counts.shape()
-        ));
-    }
-    let counts: Vec<u64> = counts.read_raw().map_err(|e| e.to_string())?;
-    let cells = ds("particles/cell_count")?;
-    if cells.shape() != [n_planes * plane_cells] {
-        return Err(format!(
-            "/particles/cell_count has shape {:?}, this scene's grid has {} cells",
-            cells.shape(),
-            n_planes * plane_cells
-        ));
-    }
-    let cell_count = cells
-        .read_slice_1d::<u32, _>(planes.start * plane_cells..planes.end * plane_cells)
-        .map_err(|e| format!("/particles/cell_count: {e}"))?
-        .to_vec();
-    for (p, per_plane) in planes.clone().zip(cell_count.chunks(plane_cells.max(1))) {
-        if per_plane.iter().map(|&c| u64::from(c)).sum::<u64>() != counts[p] {
-            return Err(format!(
-                "the cell counts of plane {p} do not add up to its rows"
-            ));
-        }
-    }
-    let n: u64 = counts
-        .iter()
-        .try_fold(0u64, |s, &c| s.checked_add(c))
-        .ok_or("plane counts overflow")?;
-    let start: u64 = counts[..planes.start].iter().sum();
-    let end: u64 = start + counts[planes].iter().sum::<u64>();
-    let rows = start as usize..end as usize;
-    let shape = |name: &str, width: Option<usize>| -> std::result::Result<hdf5::Dataset, String> {
-        let d = ds(name)?;
-        let want: Vec<usize> = match width {
-            Some(w) => vec![n as usize, w],
-            None => vec![n as usize],
-        };
-        if d.shape() != want {
-            return Err(format!(
-                "/{name} has shape {:?}, expected {want:?}",
-                d.shape()
-            ));
-        }
-        Ok(d)
-    };
-    let mut out = CheckpointData {
-        cell_count,
-        ..CheckpointData::default()
-    };
-    if rows.is_empty() {
-        // Still check the shapes, so that a damaged file fails on every rank.
-        shape("particles/position", Some(3))?;
-        shape("particles/id", None)?;
-        shape("particles/velocity", Some(3))?;
-        return Ok((record, out));
-    }
-    fn err(name: &'static str) -> impl Fn(hdf5::Error) -> String {
-        move |e| format!("/{name}: {e}")
-    }
-    let p = shape("particles/position", Some(3))?
-        .read_slice_2d::<f64, _>((rows.clone(), ..))
-        .map_err(err("particles/position"))?;
-    out.position = p.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    out.id = shape("particles/id", None)?
-        .read_slice_1d::<u64, _>(rows.clone())
-        .map_err(err("particles/id"))?
-        .to_vec();
-    if file.link_exists("particles/radius") {
-        out.radius = shape("particles/radius", None)?
-            .read_slice_1d::<f64, _>(rows.clone())
-            .map_err(err("particles/radius"))?
-            .to_vec();
-    }
-    let v = shape("particles/velocity", Some(3))?
-        .read_slice_2d::<f32, _>((rows, ..))
-        .map_err(err("particles/velocity"))?;
-    out.velocity = v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
-    Ok((record, out))
-}
-
-/// A diagnostics row back as a trace row (NaN: not measured).
-fn trace_row(r: &[f64; 6]) -> TraceRow {
-    TraceRow {
-        elapsed: r[0],
-        particles: r[1] as u64,
-        packing_fraction: r[2],
-        overlapping_pairs: (!r[3].is_nan()).then_some(r[3] as u64),
-        max_overlap: (!r[4].is_nan()).then_some(r[4]),
-        changed: r[5] as u64,
-    }
+/// `/candidates`: a deletion's states, masked one block at a time (no
+/// copy of the whole column).
+fn fill_candidates(
+    file: &File,
+    xfer: &Transfer,
+    layout: &Layout,
+    rows: &StateRows,
+) -> hdf5::Result<()> {
+    let group = file.create_group("candidates")?;
+    let ds = column::<u8>(&group, "state", &[layout.total as usize])?;
+    blocks_of(layout, &|first, r| {
+        let masked: Vec<u8> = rows.state[r].iter().map(|s| s & rows.mask).collect();
+        xfer.write_rows(&ds, first, &masked, 1)
+    })?;
+    drop(ds);
+    let ds = column::<u64>(&group, "plane_count", &[rows.planes])?;
+    xfer.write_rows(&ds, rows.first_plane as u64, rows.plane_counts, 1)
 }

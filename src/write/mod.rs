@@ -50,6 +50,7 @@
 
 mod access;
 mod checkpoint;
+mod checkpoint_read;
 mod read;
 mod signals;
 mod transfer;
@@ -64,8 +65,10 @@ use hdf5::{Dataset, File, Group, H5Type, Location};
 
 pub use access::AppliedHints;
 pub use checkpoint::{
-    read_checkpoint, read_checkpoint_scene, write_checkpoint, CheckpointData, CheckpointRecord,
-    CheckpointRows,
+    write_checkpoint, CheckpointBody, CheckpointData, CheckpointRecord, CheckpointRows, StateRows,
+};
+pub use checkpoint_read::{
+    checkpoint_kind, read_candidate_states, read_checkpoint, read_checkpoint_scene, CheckpointKind,
 };
 pub(crate) use read::triple as read_triple;
 pub use read::{read_packing, PackingFile};

@@ -17,6 +17,7 @@ mod paraview;
 mod plan;
 mod ranks;
 mod resume;
+mod resume_deletion;
 mod sieve;
 mod signals;
 mod slurm;

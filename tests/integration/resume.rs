@@ -47,22 +47,22 @@ const POLY_WALLS: &[&str] = &[
 ];
 
 /// A checkpoint after every iteration (see the module's note).
-const EVERY_ITERATION: &str = "0.000001";
+pub(crate) const EVERY_ITERATION: &str = "0.000001";
 
-fn run(dir: &Path, mut cmd: Command) -> Output {
+pub(crate) fn run(dir: &Path, mut cmd: Command) -> Output {
     cmd.env(NO_LOCKING.0, NO_LOCKING.1);
     run_in(dir, cmd)
 }
 
 /// packgen `scene` plus `extra` on one process.
-fn plain(scene: &[&str], extra: &[&str]) -> Command {
+pub(crate) fn plain(scene: &[&str], extra: &[&str]) -> Command {
     let mut cmd = packgen();
     cmd.args(scene).args(extra).arg("-q");
     cmd
 }
 
 /// `packgen resume CHECKPOINT` plus `extra`, on `n` ranks (one process for 1).
-fn resume_cmd(mpirun: Option<&Path>, n: usize, ckpt: &str, extra: &[&str]) -> Command {
+pub(crate) fn resume_cmd(mpirun: Option<&Path>, n: usize, ckpt: &str, extra: &[&str]) -> Command {
     let mut cmd = match mpirun.filter(|_| n > 1) {
         Some(m) => mpi_packgen(m, n),
         None => packgen(),
@@ -87,14 +87,14 @@ fn assert_between_rebins(path: &Path, k: u64, what: &str) {
 }
 
 /// The same under `mpirun -n ranks`.
-fn ranks(mpirun: &Path, n: usize, scene: &[&str], extra: &[&str]) -> Command {
+pub(crate) fn ranks(mpirun: &Path, n: usize, scene: &[&str], extra: &[&str]) -> Command {
     let mut cmd = mpi_packgen(mpirun, n);
     cmd.args(scene).args(extra).arg("-q");
     cmd
 }
 
 /// Runs `cmd` expecting the injected failure (exit 1) and a checkpoint left.
-fn killed(dir: &Path, cmd: Command, ckpt: &str, what: &str) {
+pub(crate) fn killed(dir: &Path, cmd: Command, ckpt: &str, what: &str) {
     let out = run(dir, cmd);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{what}: {stderr}");
@@ -105,7 +105,7 @@ fn killed(dir: &Path, cmd: Command, ckpt: &str, what: &str) {
 
 /// Runs `cmd` (a resume) expecting success; returns the file, after
 /// checking that the checkpoint is gone.
-fn resumed(dir: &Path, cmd: Command, out: &str, ckpt: &str, what: &str) -> PackingFile {
+pub(crate) fn resumed(dir: &Path, cmd: Command, out: &str, ckpt: &str, what: &str) -> PackingFile {
     let o = run(dir, cmd);
     assert!(
         o.status.success(),
@@ -335,7 +335,7 @@ fn checkpoint_of_growth(dir: &Path) {
 
 /// Asserts one error line containing every one of `names`, exit `code`,
 /// no panic and no output.
-fn refused(dir: &Path, out: &Output, code: i32, names: &[&str], what: &str) {
+pub(crate) fn refused(dir: &Path, out: &Output, code: i32, names: &[&str], what: &str) {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(code), "{what}: {stderr}");
     assert!(!stderr.contains("panicked"), "{what}: {stderr}");
@@ -554,10 +554,13 @@ fn checkpoint_options_are_checked() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
     assert_eq!(std::fs::read(d.join("r.h5")).unwrap(), b"an earlier file");
     std::fs::remove_file(d.join("r.h5")).unwrap();
+    // A deletion's scene given a relaxation's checkpoint: refused naming
+    // the first key that differs.
     let mut cmd = packgen();
     cmd.args(["--algorithm", "1", "-q", "-o", "r.h5", "--resume"]);
     let out = run(d, cmd);
-    refused(d, &out, 2, &["--resume", "relaxation"], "a deletion scene");
+    let names = ["r.h5.ckpt", "differs from the checkpoint"];
+    refused(d, &out, 2, &names, "a deletion scene");
 }
 
 /// Another packgen version may compute other bits: its checkpoint is refused.
