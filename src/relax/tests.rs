@@ -341,8 +341,8 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     // On levels of cells: the store, velocity and force, the index (order,
     // key, cell starts at 4 cells per sphere), the level-ordered copies
     // (centre, radius, id, single-precision columns, force, position) and
-    // the lists (16 entries of 4 bytes and a 4-byte count), slack.
-    assert_eq!(bytes_per_sphere(false, true), 240.0);
+    // the lists (20 entries of 4 bytes and a 4-byte count), slack.
+    assert_eq!(bytes_per_sphere(false, true), 256.0);
     assert_eq!(bytes_per_sphere(true, true), 120.0);
     assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);

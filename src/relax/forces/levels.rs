@@ -26,7 +26,11 @@ use crate::levels::{Index, Levels};
 
 /// Extra reach of a list, relative to the contact distance of each pair
 /// (and the move each particle may make, relative to its own radius).
-const SKIN: f64 = 0.4;
+/// 0.5: in alternating runs of the lognormal scene of the README, 0.4
+/// rebuilt the lists at about one pass in four and took 10.0 s where 0.5
+/// and 0.6 took 8.4-9.0 s; 0.6 fills the lists to 15 entries per sphere,
+/// 0.7 overflows [`MAX_PER_SPHERE`].
+const SKIN: f64 = 0.5;
 
 /// Particles per parallel chunk (in level order).
 const CHUNK: usize = 512;
@@ -72,8 +76,9 @@ impl Wide {
 }
 
 /// Largest average list length per owned sphere (4 bytes each): beyond it
-/// the lists are not kept.
-const MAX_PER_SPHERE: f64 = 16.0;
+/// the lists are not kept. With [`SKIN`] the scenes of the README fill
+/// 10-14 (the most, 13.7, at 0.63 in a periodic lognormal box of 4).
+const MAX_PER_SPHERE: f64 = 20.0;
 
 /// Bytes per held sphere the copies, the index and the lists hold (the
 /// lists at [`MAX_PER_SPHERE`]).
