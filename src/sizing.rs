@@ -62,7 +62,9 @@ pub fn box_for_count(
 ) -> [f64; 3] {
     let volume = count as f64 * mean_volume / fraction;
     let shape = aspect.unwrap_or([1.0; 3]);
-    let scale = (volume / shape.iter().product::<f64>()).cbrt();
+    // `libm`'s cube root, not the C library's: the box is the same bits on
+    // every platform.
+    let scale = libm::cbrt(volume / shape.iter().product::<f64>());
     shape.map(|l| l * scale)
 }
 

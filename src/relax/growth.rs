@@ -91,7 +91,10 @@ pub fn auto_steps(target: f64, periodic: bool) -> u64 {
         0
     } else {
         let doublings = ((target - 0.64) / 0.005).max(0.0);
-        (25.0 * 2f64.powf(doublings)).round().min(MAX_STEPS as f64) as u64
+        // `libm`'s power, not the C library's (the same count everywhere).
+        (25.0 * libm::pow(2.0, doublings))
+            .round()
+            .min(MAX_STEPS as f64) as u64
     }
 }
 
