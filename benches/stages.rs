@@ -58,7 +58,7 @@ fn stages(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("priority", &label), |b| {
             b.iter(|| {
                 let mut states = vec![0u8; particles.len()];
-                priority::run(&ctx, &mut states, |_, _, _| Ok(())).unwrap();
+                priority::run(&ctx, &mut states, |_, _, _, _| Ok(())).unwrap();
                 states
             })
         });

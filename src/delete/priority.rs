@@ -12,12 +12,13 @@ fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
 }
 
-/// Runs the rounds; `after_round(round, deleted this round, states)` sees
-/// each round's end (an error it returns ends the run).
+/// Runs the rounds; `after_round(round, deleted this round, last, states)`
+/// sees each round's end, `last` when no candidate is left undecided (an
+/// error it returns ends the run).
 pub fn run(
     ctx: &Context,
     states: &mut [u8],
-    after_round: impl FnMut(u64, u64, &[u8]) -> crate::Result<()>,
+    after_round: impl FnMut(u64, u64, bool, &[u8]) -> crate::Result<()>,
 ) -> crate::Result<()> {
     // Particles already deleted are decided; the rest start undecided.
     for s in states.iter_mut() {
@@ -37,7 +38,7 @@ pub fn resume(
     ctx: &Context,
     states: &mut [u8],
     done: u64,
-    mut after_round: impl FnMut(u64, u64, &[u8]) -> crate::Result<()>,
+    mut after_round: impl FnMut(u64, u64, bool, &[u8]) -> crate::Result<()>,
 ) -> crate::Result<()> {
     let n = ctx.store.len();
     let mut degree = vec![0u32; n];
@@ -103,8 +104,9 @@ pub fn resume(
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         work.retain(|&i| undecided(states[i as usize]));
         let deleted = ctx.comm.sum_u64(doomed.len() as u64);
-        after_round(round, deleted, states)?;
-        if ctx.comm.sum_u64(work.len() as u64) == 0 {
+        let last = ctx.comm.sum_u64(work.len() as u64) == 0;
+        after_round(round, deleted, last, states)?;
+        if last {
             break;
         }
     }

@@ -208,11 +208,12 @@ impl Deletion<'_> {
         }
         let mut due = Due::new(scene.checkpoint_every);
         let fault_armed = std::env::var_os(crate::fault::VARIABLE).is_some();
-        // After each round: a checkpoint when due, then an injected fault
-        // when asked for (`PACKGEN_FAIL_AT=RANK:delete-round-K`).
-        let mut after = |at: At, s: &[u8], clock: &StageClock| -> Result<()> {
+        // After each round: a checkpoint when due (none after the last: the
+        // stage ends there), then an injected fault when asked for
+        // (`PACKGEN_FAIL_AT=RANK:delete-round-K`).
+        let mut after = |at: At, last: bool, s: &[u8], clock: &StageClock| -> Result<()> {
             if let Some(c) = &self.checkpointing {
-                if due.due(comm) {
+                if !last && due.due(comm) {
                     let start = std::time::Instant::now();
                     deletion_checkpoint::write(plan, store, comm, s, c, clock.snapshot(), &at)?;
                     due.restart();
@@ -242,9 +243,10 @@ impl Deletion<'_> {
         match scene.algorithm {
             Algorithm::Greedy => {
                 let (band, exchanges) = from.map_or((0, 0), |f| (f.next as u8, f.exchanges));
+                let bands = u64::from(greedy::band_count(&ctx));
                 let rounds = greedy::run_from(&ctx, states, band, exchanges, |b, exchanges, s| {
                     let b = u64::from(b) + 1;
-                    after(at(b, b, exchanges), s, &clock)
+                    after(at(b, b, exchanges), b == bands, s, &clock)
                 })?;
                 let st = measure::measure_fraction(plan, store, comm, |i| alive(states, i));
                 clock.row_partial(st.0, st.1, None, None, rounds);
@@ -270,7 +272,8 @@ impl Deletion<'_> {
                         format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
                     });
                     done += 1;
-                    after(at(done, u64::from(round.threshold - 1), 0), s, &clock)
+                    let next = u64::from(round.threshold - 1);
+                    after(at(done, next, 0), next == 0, s, &clock)
                 })?;
             }
             Algorithm::Relax => unreachable!("relaxation runs its own pipeline"),
@@ -280,9 +283,9 @@ impl Deletion<'_> {
                     clock.row_partial(st.0, st.1, None, None, deleted);
                     progress.say(|| format!("delete (priority): round {round:>3}: deleted {deleted:>10}, {} undecided or kept, packing fraction {:.4}", st.0, st.1));
                 };
-                let mut round_end = |round: u64, deleted: u64, s: &[u8]| {
+                let mut round_end = |round: u64, deleted: u64, last: bool, s: &[u8]| {
                     each(round, deleted, s, &mut clock);
-                    after(at(round, round, 0), s, &clock)
+                    after(at(round, round, 0), last, s, &clock)
                 };
                 match from {
                     None => priority::run(&ctx, states, &mut round_end)?,
