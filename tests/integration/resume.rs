@@ -295,10 +295,17 @@ fn a_run_killed_with_sigkill_resumes_to_the_same_bits() {
         "--target-fraction",
         "0.62",
     ];
+    killed_with_sigkill_after_the_first_checkpoint(&scene);
+}
+
+/// Runs `scene` with `--checkpoint-every 0.2`, kills it with SIGKILL once
+/// its first checkpoint is on disk, resumes it with `packgen resume`, and
+/// asserts the result is the uninterrupted run's.
+pub(crate) fn killed_with_sigkill_after_the_first_checkpoint(scene: &[&str]) {
     let dir = tempdir();
     let d = dir.path();
-    ok(d, &[&scene[..], &["-q", "-o", "plain.h5"]].concat());
-    let mut cmd = plain(&scene, &["-o", "r.h5", "--checkpoint-every", "0.2"]);
+    ok(d, &[scene, &["-q", "-o", "plain.h5"]].concat());
+    let mut cmd = plain(scene, &["-o", "r.h5", "--checkpoint-every", "0.2"]);
     let mut child = cmd
         .current_dir(d)
         .stdout(Stdio::null())

@@ -3,7 +3,8 @@
 //! run killed after the checkpoint of round K (by the fault injection
 //! `PACKGEN_FAIL_AT=RANK:delete-round-K`) and resumed, on the same or
 //! another number of ranks, writes the same bits and the same trace
-//! (apart from the wall times) as an uninterrupted run, including the
+//! (apart from the wall times) as an uninterrupted run (and so does one
+//! killed with SIGKILL once its first checkpoint is on disk), including the
 //! stages after the deletion (refill; relaxation when the scene named no
 //! algorithm and deletion falls short of its target). The checkpoint
 //! itself does not depend on the rank count. A checkpoint of another
@@ -12,7 +13,10 @@
 //! microsecond checkpoints after every round.
 
 use crate::common::*;
-use crate::resume::{killed, plain, ranks, refused, resume_cmd, resumed, run, EVERY_ITERATION};
+use crate::resume::{
+    killed, killed_with_sigkill_after_the_first_checkpoint, plain, ranks, refused, resume_cmd,
+    resumed, run, EVERY_ITERATION,
+};
 use packgen::write::PackingFile;
 use std::path::Path;
 
@@ -118,6 +122,22 @@ fn a_killed_deletion_resumes_to_the_bits_of_an_uninterrupted_one() {
         let file = resumed(d, cmd, "c.h5", "c.h5.ckpt", what);
         assert_same_run(&reference, &file, &format!("{what}: checkpointing run"));
     }
+}
+
+/// A deletion killed with SIGKILL (no chance to clean up) once its first
+/// checkpoint is on disk resumes to the same bits: algorithm 2 over
+/// 2.6e5 candidates, about 80 rounds of a few hundredths of a second each.
+#[test]
+fn a_deletion_killed_with_sigkill_resumes_to_the_same_bits() {
+    let scene = [
+        "--box",
+        "0.06,0.06,0.06",
+        "--radius",
+        "0.001",
+        "--algorithm",
+        "2",
+    ];
+    killed_with_sigkill_after_the_first_checkpoint(&scene);
 }
 
 /// The rounds done when the checkpoint at `path` was written.
