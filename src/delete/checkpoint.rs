@@ -38,8 +38,7 @@ pub struct At {
     /// priority's rounds.
     pub rounds: u64,
     /// Where the next round starts: algorithm 1's next band, algorithm 2's
-    /// next threshold (the largest count present may lower it), or
-    /// priority's rounds done.
+    /// next threshold, or priority's rounds done.
     pub next: u64,
     /// Algorithm 1's halo exchange rounds so far (0 for the others).
     pub exchanges: u64,

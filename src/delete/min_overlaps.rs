@@ -27,6 +27,9 @@ pub struct Round {
     pub deleted_volume: u128,
     /// Pairs overlapping beyond the threshold after the round.
     pub overlapping_pairs: u64,
+    /// The next round's threshold (0: this was the last round): one less,
+    /// or the largest count left when that is lower.
+    pub next_threshold: u32,
 }
 
 /// An atomic overlap count.
@@ -231,10 +234,11 @@ fn run_with<C: Count>(
             deleted: ctx.comm.sum_u64(deleted),
             deleted_volume: ctx.comm.sum_u128(volume),
             overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
+            // Skip thresholds no candidate reaches.
+            next_threshold: (m - 1).min(ctx.comm.max_u64(top as u64) as u32),
         };
         after_round(round, states)?;
-        // Skip thresholds no candidate reaches.
-        m = (m - 1).min(ctx.comm.max_u64(top as u64) as u32);
+        m = round.next_threshold;
     }
     Ok(())
 }

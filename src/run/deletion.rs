@@ -272,7 +272,7 @@ impl Deletion<'_> {
                         format!("delete (algorithm 2): m = {:>3}: deleted {:>10}, {} left, packing fraction {:.4}", round.threshold, round.deleted, st.0, st.1)
                     });
                     done += 1;
-                    let next = u64::from(round.threshold - 1);
+                    let next = u64::from(round.next_threshold);
                     after(at(done, next, 0), next == 0, s, &clock)
                 })?;
             }
