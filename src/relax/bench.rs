@@ -78,8 +78,9 @@ impl Relaxing {
     /// too far, the forces. Returns the largest overlap.
     pub fn iteration(&mut self, plan: &Plan, comm: &dyn Comm) -> f64 {
         let (p, w, g) = (&mut self.particles, &mut self.work, &self.geo);
-        self.fire.step(plan, comm, p, w, g, &self.stats);
-        if migrate::max_drift(plan, p, w, g) > 1.0 {
+        let stepped = self.fire.step(plan, comm, p, w, g, &self.stats);
+        w.lists.moved_owned = stepped.listed;
+        if stepped.drift > 1.0 {
             migrate::rebin(plan, comm, p, w).unwrap();
         }
         self.stats = forces::forces(plan, p, w, g, self.seed).unwrap();

@@ -233,13 +233,14 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
     fn iterate(&mut self) -> crate::Result<bool> {
         let (plan, comm) = (self.plan, self.comm);
         let (p, w, g) = (&mut *self.particles, &mut self.work, &self.geo);
-        self.moved = self.fire.step(plan, comm, p, w, g, &self.stats);
+        let stepped = self.fire.step(plan, comm, p, w, g, &self.stats);
+        self.moved = stepped.moved;
+        w.lists.moved_owned = stepped.listed;
         self.iteration += 1;
         let due = self.checkpoint.is_some_and(|c| {
             comm.rank() == 0 && self.last_checkpoint.elapsed().as_secs_f64() >= c.every
         });
-        let drift = migrate::max_drift(plan, p, w, g);
-        let (drift, due) = comm.max_f64_pair(drift, if due { 1.0 } else { 0.0 });
+        let (drift, due) = comm.max_f64_pair(stepped.drift, if due { 1.0 } else { 0.0 });
         let rebin = drift > 1.0;
         if rebin {
             migrate::rebin(plan, comm, p, w)?;

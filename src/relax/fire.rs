@@ -11,7 +11,7 @@
 use super::forces::{self, Overlaps};
 use super::{Geometry, Work};
 use crate::comm::Comm;
-use crate::particles::Particles;
+use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use rayon::prelude::*;
 
@@ -42,6 +42,41 @@ const DAMPING: f64 = 0.01;
 pub(super) fn mass(r: f64, r_min: f64) -> f64 {
     let s = 1.0 + r / r_min;
     (s * s / 8.0).max(1.0)
+}
+
+/// `1 / mass` by store index: computed once for one radius (the same bits
+/// as per particle), per particle otherwise.
+#[derive(Clone, Copy)]
+pub(super) struct InverseMass<'a> {
+    uniform: Option<f64>,
+    radii: &'a [f64],
+    r_min: f64,
+}
+
+impl<'a> InverseMass<'a> {
+    pub(super) fn new(particles: &'a Particles, r_min: f64) -> Self {
+        match &particles.radius {
+            Radii::Uniform(r) => InverseMass {
+                uniform: Some(1.0 / mass(*r, r_min)),
+                radii: &[],
+                r_min,
+            },
+            Radii::PerParticle(v) => InverseMass {
+                uniform: None,
+                radii: v,
+                r_min,
+            },
+        }
+    }
+
+    /// `1 / mass` of the particle at store index `i`.
+    #[inline(always)]
+    pub(super) fn of(&self, i: usize) -> f64 {
+        match self.uniform {
+            Some(x) => x,
+            None => 1.0 / mass(self.radii[i], self.r_min),
+        }
+    }
 }
 
 /// The integrator's global state (the same on every rank).
@@ -102,7 +137,8 @@ impl Fire {
             let y = x * s;
             (if y >= one { one } else { y }) as u64
         };
-        let (o, r_min) = (work.owned.start, self.r_min);
+        let o = work.owned.start;
+        let inv_mass = InverseMass::new(particles, self.r_min);
         let (pos, neg, f2, v2) = work
             .force
             .par_iter()
@@ -110,7 +146,7 @@ impl Fire {
             .enumerate()
             .with_min_len(4096)
             .map(|(k, (f, v))| {
-                let t = forces::terms(f, v, 1.0 / mass(particles.r(o + k), r_min));
+                let t = forces::terms(f, v, inv_mass.of(o + k));
                 let p = fixed(t[0].abs(), sp);
                 let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
                 (pos, neg, fixed(t[1], sf), fixed(t[2], sv))
@@ -130,8 +166,9 @@ impl Fire {
         }
     }
 
-    /// One FIRE step of the owned particles from the forces in `work.force`.
-    /// Returns how many owned particles moved (local).
+    /// One FIRE step of the owned particles from the forces in `work.force`,
+    /// and what the re-bin and list rules need to know of the new centres
+    /// (measured in the same pass, row of cells by row of cells).
     pub fn step(
         &mut self,
         plan: &Plan,
@@ -140,7 +177,7 @@ impl Fire {
         work: &mut Work,
         geo: &Geometry,
         local: &Overlaps,
-    ) -> u64 {
+    ) -> Stepped {
         let mut s = self.sums(comm, particles, work, local);
         // Power not positive: half a step back, stop, and go on more slowly.
         let back = s.power <= 0.0;
@@ -168,66 +205,163 @@ impl Fire {
         } else {
             0.0
         };
-        let keep = (1.0 - self.alpha) * (1.0 - DAMPING);
-        let grid = &plan.grid;
-        let hi: [f64; 3] = [0, 1, 2].map(|a| grid.lo[a] + grid.len[a]);
-        let o = work.owned.start;
-        let owned = work.owned.clone();
-        let (step, scale) = (geo.step, geo.scale);
-        let r_min = self.r_min;
-        work.pos[owned]
-            .par_iter_mut()
-            .zip(work.vel.par_iter_mut())
-            .zip(work.force.par_iter())
-            .enumerate()
-            .with_min_len(1024)
-            .map(|(k, ((x, v32), f))| {
-                let r = particles.r(o + k);
-                let inv_m = 1.0 / mass(r, r_min);
-                let f = f.map(f64::from);
-                let mut v = v32.map(f64::from);
-                let start = *x;
-                let mut p = *x;
-                if back {
-                    for a in 0..3 {
-                        p[a] -= 0.5 * dt * v[a];
-                    }
-                    v = [0.0; 3];
-                }
-                // Kick, mix towards the force, damp; then the step, capped.
-                for a in 0..3 {
-                    let vk = v[a] + dt * f[a] * inv_m;
-                    v[a] = keep * vk + mix * f[a] * inv_m;
-                }
-                let mut d = [dt * v[0], dt * v[1], dt * v[2]];
-                let len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let cap = step * r;
-                if len2 > cap * cap {
-                    let s = cap / len2.sqrt();
-                    for a in 0..3 {
-                        d[a] *= s;
-                        v[a] *= s;
-                    }
-                }
-                // Periodic axes wrap into [lo, hi); walls hold the (grown)
-                // sphere inside (and stop its motion into the wall).
-                for a in 0..3 {
-                    p[a] += d[a];
-                    if grid.periodic[a] {
-                        p[a] = wrap(p[a], grid.lo[a], grid.len[a], hi[a]);
-                    } else {
-                        let (lo_a, hi_a) = (grid.lo[a] + r * scale, hi[a] - r * scale);
-                        if p[a] < lo_a || p[a] > hi_a {
-                            p[a] = p[a].max(lo_a).min(hi_a);
-                            v[a] = 0.0;
+        let mover = Mover {
+            grid: &plan.grid,
+            hi: [0, 1, 2].map(|a| plan.grid.lo[a] + plan.grid.len[a]),
+            back,
+            dt,
+            mix,
+            keep: (1.0 - self.alpha) * (1.0 - DAMPING),
+            step: geo.step,
+            scale: geo.scale,
+        };
+        let inv_mass = InverseMass::new(particles, self.r_min);
+        let rows = forces::rows(plan, particles);
+        let Work {
+            pos,
+            vel,
+            force,
+            single,
+            owned,
+            ..
+        } = work;
+        let reference = single.is_reference_for(pos.len()).then_some(&*single);
+        // Each row's stretch of the owned centres, velocities and forces.
+        let mut parts = Vec::with_capacity(rows.len());
+        let (mut p_rest, mut v_rest, mut f_rest) =
+            (&mut pos[owned.clone()], &mut vel[..], &force[..]);
+        for (cells, members) in rows {
+            let n = members.len();
+            let (p, p_tail) = std::mem::take(&mut p_rest).split_at_mut(n);
+            let (v, v_tail) = std::mem::take(&mut v_rest).split_at_mut(n);
+            let (f, f_tail) = f_rest.split_at(n);
+            (p_rest, v_rest, f_rest) = (p_tail, v_tail, f_tail);
+            parts.push((cells, members.start, p, v, f));
+        }
+        let g = &plan.grid;
+        let image = forces::MinImage::new(g);
+        let half = g.h.map(|h| 0.5 * h);
+        let axis = g.order[2];
+        let (moved, outside, listed) = parts
+            .into_par_iter()
+            .with_min_len(16)
+            .map(|(cells, first, p, v, f)| {
+                let mut cc = plan.coords_of_local(cells.start);
+                let (mut moved, mut outside, mut listed) = (0u64, 0.0f64, 0.0f64);
+                for (k, c) in cells.enumerate() {
+                    cc[axis] = k;
+                    let centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
+                    for i in particles.cell(c) {
+                        let j = i - first;
+                        let (r, inv_m) = (particles.r(i), inv_mass.of(i));
+                        moved += mover.advance(&mut p[j], &mut v[j], &f[j], r, inv_m) as u64;
+                        let d = image.delta(&centre, &p[j]);
+                        for a in 0..3 {
+                            if geo.limited[a] {
+                                outside = outside.max(d[a].abs() - half[a]);
+                            }
+                        }
+                        if let Some(single) = reference {
+                            listed = listed.max(single.moved2(&image, g.lo, i, &p[j]));
                         }
                     }
                 }
-                *x = p;
-                *v32 = v.map(|x| x as f32);
-                (p != start) as u64
+                (moved, outside, listed)
             })
-            .sum()
+            .reduce(
+                || (0, 0.0, 0.0),
+                |a, b| (a.0 + b.0, a.1.max(b.1), a.2.max(b.2)),
+            );
+        Stepped {
+            moved,
+            drift: super::drift_ratio(outside.max(0.0), geo.skin_cap),
+            listed: reference.map(|_| listed),
+        }
+    }
+}
+
+/// What a FIRE step measured on the owned particles it moved (local).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Stepped {
+    /// Owned particles moved.
+    pub moved: u64,
+    /// The largest distance of an owned particle outside the box of the
+    /// cell it is binned in (along the axes that limit it), relative to the
+    /// distance allowed (`> 1`: a pair may be missed: re-bin).
+    pub drift: f64,
+    /// The largest squared displacement of an owned particle since the
+    /// single-precision reference of the candidate lists (`None`: there is
+    /// none).
+    pub listed: Option<f64>,
+}
+
+/// The constants of one step.
+struct Mover<'a> {
+    grid: &'a crate::grid::CellGrid,
+    hi: [f64; 3],
+    back: bool,
+    dt: f64,
+    mix: f64,
+    keep: f64,
+    step: f64,
+    scale: f64,
+}
+
+impl Mover<'_> {
+    /// Moves one particle of radius `r` (`1 / mass` `inv_m`) at `x` with
+    /// velocity `v32` under the force `f`; true when its centre changed.
+    #[inline(always)]
+    fn advance(
+        &self,
+        x: &mut [f64; 3],
+        v32: &mut [f32; 3],
+        f: &[f32; 3],
+        r: f64,
+        inv_m: f64,
+    ) -> bool {
+        let (grid, hi, dt) = (self.grid, self.hi, self.dt);
+        let f = f.map(f64::from);
+        let mut v = v32.map(f64::from);
+        let start = *x;
+        let mut p = *x;
+        if self.back {
+            for a in 0..3 {
+                p[a] -= 0.5 * dt * v[a];
+            }
+            v = [0.0; 3];
+        }
+        // Kick, mix towards the force, damp; then the step, capped.
+        for a in 0..3 {
+            let vk = v[a] + dt * f[a] * inv_m;
+            v[a] = self.keep * vk + self.mix * f[a] * inv_m;
+        }
+        let mut d = [dt * v[0], dt * v[1], dt * v[2]];
+        let len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let cap = self.step * r;
+        if len2 > cap * cap {
+            let s = cap / len2.sqrt();
+            for a in 0..3 {
+                d[a] *= s;
+                v[a] *= s;
+            }
+        }
+        // Periodic axes wrap into [lo, hi); walls hold the (grown)
+        // sphere inside (and stop its motion into the wall).
+        for a in 0..3 {
+            p[a] += d[a];
+            if grid.periodic[a] {
+                p[a] = wrap(p[a], grid.lo[a], grid.len[a], hi[a]);
+            } else {
+                let (lo_a, hi_a) = (grid.lo[a] + r * self.scale, hi[a] - r * self.scale);
+                if p[a] < lo_a || p[a] > hi_a {
+                    p[a] = p[a].max(lo_a).min(hi_a);
+                    v[a] = 0.0;
+                }
+            }
+        }
+        *x = p;
+        *v32 = v.map(|x| x as f32);
+        p != start
     }
 }
 

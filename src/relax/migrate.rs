@@ -6,7 +6,7 @@
 //! one new column and the sort's two indices: [`super::bytes_per_sphere`]).
 //! A resumed checkpoint's store is taken up as it is binned ([`adopt`]).
 
-use super::{alloc, Geometry, Work};
+use super::{alloc, Work};
 use crate::comm::{Comm, NeighbourMessages};
 use crate::ghost::{self, Wire};
 use crate::particles::{Particles, Radii};
@@ -51,35 +51,6 @@ impl Record {
             },
         }
     }
-}
-
-/// Largest distance of an owned particle outside the box of the cell it is
-/// binned in (along the axes that limit it), relative to the distance
-/// allowed (`> 1`: a pair may be missed: re-bin).
-pub(super) fn max_drift(plan: &Plan, particles: &Particles, work: &Work, geo: &Geometry) -> f64 {
-    let g = &plan.grid;
-    let image = super::forces::MinImage::new(g);
-    let half = g.h.map(|h| 0.5 * h);
-    let allowed = geo.skin_cap;
-    plan.owned_cells()
-        .into_par_iter()
-        .with_min_len(256)
-        .map(|c| {
-            let cc = plan.coords_of_local(c);
-            let centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
-            let mut out = 0.0f64;
-            for p in &work.pos[particles.cell(c)] {
-                let d = image.delta(&centre, p);
-                for a in 0..3 {
-                    if geo.limited[a] {
-                        out = out.max(d[a].abs() - half[a]);
-                    }
-                }
-            }
-            out
-        })
-        .map(|out| super::drift_ratio(out.max(0.0), allowed))
-        .reduce(|| 0.0, f64::max)
 }
 
 /// Where an owned particle goes: a local owned cell, or a neighbour rank.

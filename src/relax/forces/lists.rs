@@ -68,6 +68,10 @@ pub(crate) struct Lists {
     pub(crate) disabled: bool,
     /// Force passes that reused the lists (kept across re-bins).
     pub(crate) reused: u64,
+    /// The largest squared displacement of an owned particle since the
+    /// reference, as the last FIRE step measured it (taken by the next
+    /// [`Lists::usable`]).
+    pub(crate) moved_owned: Option<f64>,
 }
 
 impl Lists {
@@ -97,15 +101,19 @@ impl Lists {
 
     /// Whether the lists may replace the prefilter for `law`: built at its
     /// growth factor, and no held particle has moved more than half the
-    /// skin since (see the module's doc).
+    /// skin since (see the module's doc). The owned particles' largest
+    /// displacement is taken from the step that moved them when it
+    /// measured it ([`Lists::moved_owned`]); the others' is measured here.
     pub(super) fn usable(
-        &self,
+        &mut self,
         law: &PairLaw,
         single: &Single,
         pos: &[[f64; 3]],
+        owned: Range<usize>,
         geo: &Geometry,
     ) -> bool {
-        if !self.valid || self.scale != law.scale || single.x.len() != pos.len() + 8 {
+        let moved_owned = self.moved_owned.take();
+        if !self.valid || self.scale != law.scale || !single.is_reference_for(pos.len()) {
             return false;
         }
         let contact_min = 2.0 * geo.r_min * geo.scale * geo.inflate;
@@ -118,17 +126,20 @@ impl Lists {
         if allowed <= 0.0 {
             return false;
         }
-        let o = law.origin;
-        let worst = pos
-            .par_iter()
-            .enumerate()
-            .with_min_len(8192)
-            .map(|(i, p)| {
-                let r = [single.x[i], single.y[i], single.z[i]];
-                let d = [0, 1, 2].map(|k| law.image.fold(k, p[k] - o[k] - r[k] as f64));
-                d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            })
-            .reduce(|| 0.0, f64::max);
+        let measure = |range: Range<usize>| {
+            pos[range.clone()]
+                .par_iter()
+                .zip(range)
+                .with_min_len(8192)
+                .map(|(p, i)| single.moved2(&law.image, law.origin, i, p))
+                .reduce(|| 0.0, f64::max)
+        };
+        let worst = match moved_owned {
+            Some(w) => w
+                .max(measure(0..owned.start))
+                .max(measure(owned.end..pos.len())),
+            None => measure(0..pos.len()),
+        };
         worst < allowed * allowed
     }
 
@@ -143,5 +154,22 @@ impl Lists {
             self.clear();
             self.refused = true;
         }
+    }
+}
+
+impl Single {
+    /// The columns are those of the `held` particles of the store (they are
+    /// the lists' reference when the lists are valid).
+    pub(crate) fn is_reference_for(&self, held: usize) -> bool {
+        self.x.len() == held + 8
+    }
+
+    /// The squared displacement of held particle `i`, now at `p`, from its
+    /// single-precision centre (relative to `origin`), under `image`.
+    #[inline(always)]
+    pub(crate) fn moved2(&self, image: &MinImage, origin: [f64; 3], i: usize, p: &[f64; 3]) -> f64 {
+        let r = [self.x[i], self.y[i], self.z[i]];
+        let d = [0, 1, 2].map(|k| image.fold(k, p[k] - origin[k] - r[k] as f64));
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     }
 }

@@ -73,7 +73,7 @@ impl MinImage {
 
     /// A separation `x` along axis `k` folded to the minimum image.
     #[inline(always)]
-    fn fold(&self, k: usize, x: f64) -> f64 {
+    pub(super) fn fold(&self, k: usize, x: f64) -> f64 {
         let (l, h) = (self.len[k], self.half[k]);
         let down = if self.periodic[k] && x > h { l } else { 0.0 };
         let up = if self.periodic[k] && x < -h { l } else { 0.0 };
@@ -138,7 +138,7 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
 }
 
 /// The rows of owned cells: runs of `n[d]` consecutive local cells.
-fn rows(plan: &Plan, particles: &Particles) -> Vec<(Range<usize>, Range<usize>)> {
+pub(super) fn rows(plan: &Plan, particles: &Particles) -> Vec<(Range<usize>, Range<usize>)> {
     let nd = plan.grid.n[plan.grid.order[2]];
     plan.owned_cells()
         .step_by(nd)
@@ -182,7 +182,8 @@ fn forces_with<const MONO: bool>(
     // Reuse the candidate lists when no particle moved too far since they
     // were built; else build them in this pass (or run without them).
     let lists_on = law.slack.is_some() && !work.lists.refused && !work.lists.disabled;
-    let reuse = lists_on && work.lists.usable(&law, &work.single, &work.pos, geo);
+    let reuse =
+        lists_on && (work.lists).usable(&law, &work.single, &work.pos, work.owned.clone(), geo);
     if law.slack.is_some() && !reuse {
         work.single
             .build(particles, &work.pos, law.origin, law.scale)?;
@@ -281,6 +282,11 @@ fn forces_with<const MONO: bool>(
     }
     Ok(stats)
 }
+
+/// One particle's pair sum: force, largest real overlap (relative),
+/// overlapping pair ends, and whether a candidate sits on its centre (see
+/// [`PairLaw::sum`]).
+type PairSum = ([f64; 3], f64, u64, bool);
 
 /// How a force pass finds the candidates of a particle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -427,20 +433,49 @@ impl Row<'_> {
                         &entries[at - n..at]
                     }
                 };
-                let (mut acc, worst, ends, coincident) =
-                    law.sum_any::<MONO>(folded, e, found, pos[i], ri);
-                if coincident {
-                    acc = law.slow(plan, particles, pos, c, i, self.seed);
-                }
-                let f = acc.map(|x| x as f32);
-                let t = terms(&f, &self.vel[i - self.o], inv_m);
-                out[i - members.start] = f;
-                stats.max_overlap = stats.max_overlap.max(worst);
-                stats.pair_ends += ends;
-                stats.max_force2 = stats.max_force2.max(t[1]);
-                stats.max_vel2 = stats.max_vel2.max(t[2]);
+                let sum = law.sum_any::<MONO>(folded, e, found, pos[i], ri);
+                self.finish::<MONO>(&mut stats, c, i, sum, inv_m, &mut out[i - members.start]);
             }
         }
-        (stats, overflow)
+        (self.scaled::<MONO>(stats), overflow)
+    }
+
+    /// Takes up particle `i`'s (of cell `c`) pair sum `sum`: its force
+    /// into `out` (the slow sum when a candidate sits on its centre), its
+    /// figures into `stats`. One radius: the maxima of `|F|^2` and `|v|^2`
+    /// unscaled (see [`Row::scaled`]).
+    #[inline(always)]
+    fn finish<const MONO: bool>(
+        &self,
+        stats: &mut Overlaps,
+        c: usize,
+        i: usize,
+        sum: PairSum,
+        inv_m: f64,
+        out: &mut [f32; 3],
+    ) {
+        let (mut acc, worst, ends, coincident) = sum;
+        if coincident {
+            acc = (self.law).slow(self.plan, self.particles, self.exact.pos, c, i, self.seed);
+        }
+        let f = acc.map(|x| x as f32);
+        let t = terms(&f, &self.vel[i - self.o], if MONO { 1.0 } else { inv_m });
+        *out = f;
+        stats.max_overlap = stats.max_overlap.max(worst);
+        stats.pair_ends += ends;
+        stats.max_force2 = stats.max_force2.max(t[1]);
+        stats.max_vel2 = stats.max_vel2.max(t[2]);
+    }
+
+    /// A row's figures from [`Row::finish`]: with one radius the maxima
+    /// scaled by the one mass (rounding is monotonic, so the same bits as
+    /// the maxima of the scaled terms).
+    fn scaled<const MONO: bool>(&self, mut stats: Overlaps) -> Overlaps {
+        if MONO {
+            let inv_m = 1.0 / super::fire::mass(self.r_mono, self.law.r_min);
+            stats.max_force2 *= inv_m;
+            stats.max_vel2 /= inv_m;
+        }
+        stats
     }
 }

@@ -151,7 +151,7 @@ impl PairLaw {
         hits: &[u32],
         pi: [f64; 3],
         ri: f64,
-    ) -> ([f64; 3], f64, u64, bool) {
+    ) -> PairSum {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is set only when the CPU has it.
@@ -184,7 +184,7 @@ impl PairLaw {
         hits: &[u32],
         pi: [f64; 3],
         ri: f64,
-    ) -> ([f64; 3], f64, u64, bool) {
+    ) -> PairSum {
         let inflate = self.inflate;
         let inv_r_min = self.inv_r_min();
         let delta = |q: usize| self.delta::<FOLD>(exact, q, pi);
@@ -244,7 +244,7 @@ impl PairLaw {
         hits: &[u32],
         pi: [f64; 3],
         ri: f64,
-    ) -> ([f64; 3], f64, u64, bool) {
+    ) -> PairSum {
         use std::arch::x86_64::*;
         let p = [0, 1, 2].map(|k| _mm256_set1_pd(pi[k]));
         let len = [0, 1, 2].map(|k| {
