@@ -11,6 +11,7 @@
 //! [`run::run`] drives it; `main.rs` only parses arguments and maps errors to
 //! exit codes.
 
+pub mod bed;
 pub mod candidates;
 pub mod checkpoint;
 pub mod cli;

@@ -17,8 +17,8 @@ const AFTER_HELP: &str = "\
 Every option overrides the same key of the scene file (keys are the option names with
 '_' for '-': box, origin, radius, psd, psd_clip, psd_basis, periodic, algorithm,
 insertion_fraction, min_overlaps, overlap_threshold, target_fraction, best_effort, seed,
-output, refill, overlap_tolerance, max_iterations, count, growth_steps, checkpoint_every,
-checkpoint, mpiio_hint). A relative sieve table path (psd = \"table:FILE.csv\") in a scene file is
+output, refill, overlap_tolerance, max_iterations, count, growth_steps, gravity,
+checkpoint_every, checkpoint, mpiio_hint). A relative sieve table path (psd = \"table:FILE.csv\") in a scene file is
 relative to the scene file's directory; on the command line, to the working directory.
 Without a scene file packgen runs its embedded default scene (the seed report's):
 
@@ -139,6 +139,11 @@ pub struct Cli {
     /// [default: 0 up to a target of 0.60, more steps the higher the target].
     #[arg(long, value_name = "N")]
     pub growth_steps: Option<i64>,
+    /// Relaxation: let the spheres settle under gravity onto the lower wall of AXIS (x, y
+    /// or z; the box needs walls along it) before the overlaps are removed: a bed with a
+    /// free surface; the summary gives its bulk packing fraction and height.
+    #[arg(long, value_name = "AXIS")]
+    pub gravity: Option<String>,
     /// Threads per rank, 1 to 1024 [default: RAYON_NUM_THREADS, or the node's cores
     /// shared among its ranks (2 ranks on 8 cores: 4 each)].
     #[arg(long, value_name = "N")]
@@ -233,6 +238,7 @@ impl Cli {
             max_iterations: self.max_iterations,
             count: self.count.map(crate::scene::Number::Float),
             growth_steps: self.growth_steps,
+            gravity: self.gravity.clone(),
             checkpoint_every: checkpoint_every(self.checkpoint_every.as_deref())?,
             checkpoint: self.checkpoint.clone(),
             mpiio_hint: mpiio_hint(&self.mpiio_hint),

@@ -34,6 +34,7 @@ fn sample_file(dir: &Path, n: usize) -> PathBuf {
         overlapping_pairs: 0,
         stages_run: "insert".into(),
         passing: None,
+        bed: None,
     };
     let particles = LocalParticles {
         position: &position,

@@ -73,6 +73,12 @@ pub(super) struct Minimiser<'a, P: FnMut(&str)> {
     last_checkpoint: std::time::Instant,
     /// `PACKGEN_FAIL_AT` is set (see [`crate::fault`]).
     fault_armed: bool,
+    /// While a bed settles: a descent ends (converged) once the largest
+    /// `|F|^2 / m` is below this (the spheres are at rest).
+    pub rest: Option<f64>,
+    /// The largest `|F|^2 / m` of the last force pass (global; kept only
+    /// while `rest` is set).
+    max_force2: f64,
 }
 
 impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
@@ -116,6 +122,8 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             checkpoint: None,
             last_checkpoint: std::time::Instant::now(),
             fault_armed: std::env::var_os(crate::fault::VARIABLE).is_some(),
+            rest: None,
+            max_force2: f64::INFINITY,
         })
     }
 
@@ -154,6 +162,15 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         Ok(())
     }
 
+    /// Sets gravity (see [`super::settle`]) and computes the forces with
+    /// (or without) the weights.
+    pub fn set_gravity(&mut self, gravity: Option<(usize, f64)>) -> crate::Result<()> {
+        self.geo.gravity = gravity;
+        self.set_scale(self.geo.scale)?;
+        self.max_force2 = self.comm.max_f64(self.stats.max_force2);
+        Ok(())
+    }
+
     /// Packing fraction of the grown spheres.
     pub fn grown_fraction(&self) -> f64 {
         let s = self.geo.scale;
@@ -173,7 +190,8 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         last: bool,
     ) -> crate::Result<End> {
         loop {
-            let converged = self.max_overlap < tolerance;
+            let at_rest = self.rest.is_some_and(|r| self.max_force2 < r);
+            let converged = self.max_overlap < tolerance || at_rest;
             let out_of_time = self.iteration >= limit;
             let row_due = self.iteration % ROW_EVERY == 0;
             let mut stalled = false;
@@ -251,6 +269,9 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         }
         self.stats = super::together(comm, forces::forces(plan, p, w, g, self.seed))?;
         self.max_overlap = comm.max_f64(self.stats.max_overlap);
+        if self.rest.is_some() {
+            self.max_force2 = comm.max_f64(self.stats.max_force2);
+        }
         Ok(due > 0.0)
     }
 

@@ -49,6 +49,7 @@ mod fire;
 mod forces;
 pub mod growth;
 mod migrate;
+mod settle;
 #[cfg(test)]
 mod tests;
 
@@ -88,6 +89,8 @@ pub struct RelaxParams {
     /// Growth steps (0: no growth, the spheres are pushed apart at their
     /// final radii; [`growth::auto_steps`] picks them from a target).
     pub growth_steps: u64,
+    /// Settle under gravity along this axis first ([`settle`]).
+    pub gravity: Option<usize>,
 }
 
 impl Default for RelaxParams {
@@ -97,6 +100,7 @@ impl Default for RelaxParams {
             max_iterations: DEFAULT_MAX_ITERATIONS,
             seed: 1,
             growth_steps: 0,
+            gravity: None,
         }
     }
 }
@@ -178,6 +182,10 @@ struct Geometry {
     step: f64,
     /// Growth factor: the pair law and the walls see radii `scale * r`.
     scale: f64,
+    /// Gravity while a bed settles: the axis, and the weight of a sphere
+    /// of the smallest radius (weights grow as `r^3`), pulling towards the
+    /// axis' lower wall.
+    gravity: Option<(usize, f64)>,
 }
 
 /// Inflation of the radii the energy sees, relative (the real spheres end
@@ -211,6 +219,7 @@ impl Geometry {
             r_min,
             step: STEP,
             scale: 1.0,
+            gravity: None,
         }
     }
 }
@@ -502,7 +511,12 @@ fn drive<P: FnMut(&str)>(
     at: Option<checkpoint::Position>,
 ) -> crate::Result<RelaxOutcome> {
     let packing_fraction = m.fraction;
+    let settled = match params.gravity {
+        Some(axis) => settle::settle(&mut m, params, axis)?,
+        None => descent::End::Converged,
+    };
     let (end, growth_steps) = match schedule {
+        _ if settled != descent::End::Converged => (settled, 0),
         Some(schedule) => (growth::grow(&mut m, &schedule, params, at)?, schedule.steps),
         None => {
             let mut stall = at.and_then(|a| a.stall).unwrap_or_default();

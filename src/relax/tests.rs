@@ -64,6 +64,7 @@ fn run(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
         max_iterations,
         seed: 7,
         growth_steps: 0,
+        gravity: None,
     };
     let t = std::time::Instant::now();
     let out = relax(

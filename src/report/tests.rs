@@ -23,6 +23,7 @@ fn attrs(n: u64, fraction: f64) -> FileAttributes {
         overlapping_pairs: 0,
         stages_run: "insert,delete,relax".into(),
         passing: None,
+        bed: None,
     }
 }
 

@@ -39,6 +39,8 @@ pub struct Summary {
     /// d10, d50, d90 by mass and by number of the written spheres (None if
     /// all are equal).
     pub passing: Option<Passing>,
+    /// The settled bed (`--gravity`).
+    pub bed: Option<crate::bed::Bed>,
 }
 
 /// Prints progress on rank 0 unless quiet, with a bar below the lines when
@@ -220,8 +222,12 @@ fn finish(
         Radii::Uniform(_) => None,
         Radii::PerParticle(v) => summary_passing(&v[particles.owned(plan)], comm),
     };
+    let bed = scene
+        .gravity
+        .map(|axis| crate::bed::measure(plan, particles, comm, axis));
     let clock = StageClock::start("write");
-    let hints = write_output(scene, plan, particles, comm, &stats, passing, &trace)?;
+    let figures = (passing, bed.clone());
+    let hints = write_output(scene, plan, particles, comm, &stats, figures, &trace)?;
     clock.finish(&mut trace);
     if let Some(line) = hints.note() {
         progress.say(|| line);
@@ -233,6 +239,7 @@ fn finish(
         trace,
         target_reached,
         passing,
+        bed,
     };
     progress.say(|| summary_text(scene, &summary));
     Ok(summary)
@@ -304,7 +311,7 @@ fn write_output(
     particles: &Particles,
     comm: &dyn Comm,
     stats: &Stats,
-    passing: Option<Passing>,
+    (passing, bed): (Option<Passing>, Option<crate::bed::Bed>),
     trace: &RunTrace,
 ) -> Result<write::AppliedHints> {
     let owned = particles.owned(plan);
@@ -335,6 +342,7 @@ fn write_output(
         overlapping_pairs: stats.overlapping_pairs,
         stages_run: stages.join(","),
         passing,
+        bed: bed.map(|b| [b.bulk.unwrap_or(f64::NAN), b.surface, b.height]),
     };
     write::write_packing(
         &scene.output,
@@ -347,6 +355,27 @@ fn write_output(
 }
 
 /// The end-of-run summary.
+/// The summary lines of a settled bed.
+fn bed_text(b: &crate::bed::Bed) -> String {
+    let axis = ["x", "y", "z"][b.axis];
+    let bulk = match b.bulk {
+        Some(f) => format!(
+            "{f:.4} (slabs {} to {} of {:.4} from the floor)",
+            b.bulk_slabs.start + 1,
+            b.bulk_slabs.end,
+            b.slab
+        ),
+        None => "none (the bed is too shallow)".into(),
+    };
+    format!(
+        "  bed (gravity {axis})    bulk fraction {bulk}
+  free surface       {axis} = {:.4} (the slab fraction falls to half its peak)
+  bed height         {:.4} (the spheres' volume at the bulk fraction)
+",
+        b.surface, b.height
+    )
+}
+
 pub fn summary_text(scene: &Scene, s: &Summary) -> String {
     let mut out = String::new();
     out += "summary\n";
@@ -369,6 +398,9 @@ pub fn summary_text(scene: &Scene, s: &Summary) -> String {
     );
     if let Some(p) = &s.passing {
         out += &passing_text(p, "  ");
+    }
+    if let Some(b) = &s.bed {
+        out += &bed_text(b);
     }
     out += &format!("  candidates         {}\n", s.candidates);
     out += "  stage times (s)   ";

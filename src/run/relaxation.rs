@@ -89,6 +89,7 @@ fn relax_params(scene: &Scene) -> relax::RelaxParams {
         max_iterations: scene.max_iterations,
         seed: scene.seed,
         growth_steps: scene.growth_steps,
+        gravity: scene.gravity,
     }
 }
 

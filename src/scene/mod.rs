@@ -155,6 +155,9 @@ pub struct SceneInput {
     /// About this many spheres: sizes the box (`box` gives its proportions).
     pub count: Option<Number>,
     pub growth_steps: Option<i64>,
+    /// Relaxation: settle under gravity towards the lower wall of this
+    /// axis (`x`, `y` or `z`).
+    pub gravity: Option<String>,
     /// Deletion and relaxation: a checkpoint every this many seconds of wall
     /// time (0: none).
     pub checkpoint_every: Option<Number>,
@@ -247,6 +250,7 @@ impl SceneInput {
             max_iterations,
             count,
             growth_steps,
+            gravity,
             checkpoint_every,
             checkpoint,
             mpiio_hint
@@ -299,6 +303,9 @@ pub struct Scene {
     /// Relaxation: growth steps to the final radii (0: none; by default
     /// chosen from the target).
     pub growth_steps: u64,
+    /// Relaxation: the axis the spheres settle along, towards its lower
+    /// wall, before the overlaps are removed (None: no gravity).
+    pub gravity: Option<usize>,
     /// Deletion and relaxation: a checkpoint after the first round or
     /// iteration that ends this many seconds of wall time after the
     /// previous one (0: none).

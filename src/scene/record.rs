@@ -62,6 +62,7 @@ impl Scene {
             overlap_tolerance: relax.then_some(self.overlap_tolerance),
             max_iterations: relax.then_some(self.max_iterations),
             growth_steps: relax.then_some(self.growth_steps),
+            gravity: self.gravity.map(|a| ["x", "y", "z"][a]),
             checkpoint_every: (self.checkpoint_every > 0.0).then_some(self.checkpoint_every),
             best_effort: self.best_effort,
             seed,
@@ -148,6 +149,8 @@ struct SceneRecord {
     max_iterations: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     growth_steps: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gravity: Option<&'static str>,
     #[serde(skip_serializing_if = "Option::is_none")]
     checkpoint_every: Option<f64>,
     best_effort: bool,

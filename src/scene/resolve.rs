@@ -235,6 +235,25 @@ impl Scene {
                 )
             })
             .transpose()?;
+        let gravity = gravity_axis(input.gravity.as_deref(), periodic)?;
+        if gravity.is_some() {
+            match (algorithm, algorithm_given, target_fraction) {
+                (Algorithm::Relax, _, _) => {}
+                (_, false, Some(_)) => algorithm = Algorithm::Relax,
+                (_, true, _) => {
+                    return Err(Error::invalid(
+                        "algorithm (--algorithm)",
+                        "--gravity settles the spheres during relaxation: use --algorithm relax, or leave --algorithm out",
+                    ))
+                }
+                (_, false, None) => {
+                    return Err(Error::invalid(
+                        "gravity (--gravity)",
+                        "settling needs a target packing fraction of the whole box (--target-fraction), which sets the number of spheres",
+                    ))
+                }
+            }
+        }
         match target_fraction {
             // Deletion does not get near such targets: relax straight away.
             Some(t) if !algorithm_given && t > AUTO_RELAX_ABOVE => algorithm = Algorithm::Relax,
@@ -292,6 +311,14 @@ impl Scene {
                 ))
             }
         };
+        let growth_steps = match (gravity, input.growth_steps) {
+            (None, _) | (Some(_), Some(0)) => growth_steps,
+            (Some(_), None) => 0,
+            (Some(_), Some(_)) => return Err(Error::invalid(
+                "growth steps (--growth-steps)",
+                "a settling bed (--gravity) is not grown: leave --growth-steps out or set it to 0",
+            )),
+        };
         let refill = match input.refill {
             None => algorithm.default_refill(),
             Some(k) if (0..=1_000_000).contains(&k) => k as u32,
@@ -317,6 +344,12 @@ impl Scene {
                 ),
             )?,
         };
+        if gravity.is_some() && (checkpoint_every > 0.0 || options.resume) {
+            return Err(Error::invalid(
+                "checkpoint interval (--checkpoint-every)",
+                "a settling bed (--gravity) is not checkpointed yet: leave --checkpoint-every and --resume out",
+            ));
+        }
         let checkpoint = input.checkpoint.unwrap_or_else(|| {
             let mut name = output.as_os_str().to_owned();
             name.push(".ckpt");
@@ -347,12 +380,40 @@ impl Scene {
             max_iterations,
             count,
             growth_steps,
+            gravity,
             checkpoint_every,
             checkpoint,
             mpiio_hint,
             options,
         })
     }
+}
+
+/// The axis `--gravity` names (`x`, `y` or `z`), which must have walls.
+fn gravity_axis(text: Option<&str>, periodic: [bool; 3]) -> Result<Option<usize>> {
+    let field = "gravity (--gravity)";
+    let Some(text) = text else {
+        return Ok(None);
+    };
+    let axis = match text.trim().to_ascii_lowercase().as_str() {
+        "x" => 0,
+        "y" => 1,
+        "z" => 2,
+        _ => {
+            return Err(Error::invalid(
+                field,
+                format!("must be x, y or z (the axis whose lower wall the spheres settle on), got \"{text}\""),
+            ))
+        }
+    };
+    if periodic[axis] {
+        let name = ["x", "y", "z"][axis];
+        return Err(Error::invalid(
+            field,
+            format!("the box is periodic along {name}: the spheres settle on a wall, so leave {name} out of --periodic"),
+        ));
+    }
+    Ok(Some(axis))
 }
 
 /// Largest `--checkpoint-every`, in seconds (about 32 years).

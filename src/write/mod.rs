@@ -129,6 +129,9 @@ pub struct FileAttributes {
     pub stages_run: String,
     /// d10, d50, d90 by mass and by number (None: one radius).
     pub passing: Option<crate::psd::passing::Passing>,
+    /// A settled bed's bulk fraction (NaN: too shallow for one), free
+    /// surface and height (`--gravity`, see [`crate::bed`]).
+    pub bed: Option<[f64; 3]>,
 }
 
 /// The temporary name `path` is written under before it is renamed into
@@ -367,6 +370,7 @@ fn agree_on_metadata(
     a.passing
         .map(|p| (p.mass.map(f64::to_bits), p.number.map(f64::to_bits)))
         .hash(&mut h);
+    a.bed.map(|b| b.map(f64::to_bits)).hash(&mut h);
     for stage in &trace.stages {
         (&stage.name, stage.rows.len()).hash(&mut h);
         for r in &stage.rows {
@@ -581,6 +585,11 @@ fn write_attributes(file: &File, a: &FileAttributes, stages: &Stages) -> hdf5::R
     if let Some(p) = &a.passing {
         array_attr(file, PASSING_MASS, &p.mass)?;
         array_attr(file, PASSING_NUMBER, &p.number)?;
+    }
+    if let Some([bulk, surface, height]) = a.bed {
+        scalar_attr(file, "bed_bulk_fraction", bulk)?;
+        scalar_attr(file, "bed_free_surface", surface)?;
+        scalar_attr(file, "bed_height", height)?;
     }
     for (name, &seconds) in stages.names.iter().zip(&stages.seconds) {
         scalar_attr(file, &format!("time_{name}"), seconds)?;

@@ -31,6 +31,9 @@ pub struct PackingFile {
     /// d10, d50, d90 by mass and by number (absent for one radius and in
     /// files from before they were written).
     pub passing: Option<crate::psd::passing::Passing>,
+    /// A settled bed's bulk fraction (NaN: none), free surface and height
+    /// (`--gravity`).
+    pub bed: Option<[f64; 3]>,
     /// `/diagnostics/<stage>` in stage order: rows of
     /// (elapsed, particles, packing_fraction, overlapping_pairs, max_overlap, changed).
     pub diagnostics: Vec<(String, Vec<[f64; 6]>)>,
@@ -68,6 +71,16 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
         None
     };
 
+    let bed = if has_attr(&file, "bed_bulk_fraction")? {
+        Some([
+            scalar(&file, "bed_bulk_fraction")?,
+            scalar(&file, "bed_free_surface")?,
+            scalar(&file, "bed_height")?,
+        ])
+    } else {
+        None
+    };
+
     Ok(PackingFile {
         position,
         radius,
@@ -82,6 +95,7 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
         algorithm: string(&file, "algorithm")?,
         target_fraction,
         passing,
+        bed,
         diagnostics: diagnostics(&file)?,
     })
 }

@@ -21,6 +21,7 @@ fn attrs(n: u64) -> FileAttributes {
         overlapping_pairs: 0,
         stages_run: "insert,delete".into(),
         passing: None,
+        bed: None,
     }
 }
 

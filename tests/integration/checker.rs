@@ -60,6 +60,7 @@ fn write(path: &Path, spheres: &[Sphere], periodic: [u8; 3], fraction_factor: f6
         overlapping_pairs: 0,
         stages_run: String::new(),
         passing: None,
+        bed: None,
     };
     write_packing(path, &Local, &particles, &attrs, &RunTrace::default(), &[])
         .unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));

@@ -11,6 +11,7 @@ mod export;
 mod faults;
 mod fuzz;
 mod golden;
+mod gravity;
 mod growth;
 mod hints;
 mod paraview;

@@ -200,6 +200,7 @@ pub(super) fn forces_levels(
                         });
                         acc = law.tie_sum(p, r0, ids[j], others, seed);
                     }
+                    let acc = law.with_weight(acc, r0, &p);
                     let f = acc.map(|x| x as f32);
                     let inv_m = 1.0 / super::super::fire::mass(r0, law.r_min);
                     let t = terms(&f, &vel[i - o], inv_m);

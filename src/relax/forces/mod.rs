@@ -458,6 +458,7 @@ impl Row<'_> {
         if coincident {
             acc = (self.law).slow(self.plan, self.particles, self.exact.pos, c, i, self.seed);
         }
+        let acc = (self.law).with_weight(acc, self.particles.r(i), &self.exact.pos[i]);
         let f = acc.map(|x| x as f32);
         let t = terms(&f, &self.vel[i - self.o], if MONO { 1.0 } else { inv_m });
         *out = f;

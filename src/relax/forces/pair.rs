@@ -76,6 +76,9 @@ pub(super) struct PairLaw {
     pub(super) slack: Option<f64>,
     /// The CPU has AVX2 (the pair sums take four candidates at a time).
     pub(super) avx2: bool,
+    /// Gravity: axis and the smallest sphere's weight (see
+    /// [`super::super::Geometry`]).
+    pub(super) gravity: Option<(usize, f64)>,
 }
 
 /// Relative slack of the single-precision prefilter's contact distance (at
@@ -108,6 +111,7 @@ impl PairLaw {
             origin: plan.grid.lo,
             slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
             avx2,
+            gravity: geo.gravity,
         }
     }
 
@@ -555,6 +559,30 @@ impl PairLaw {
             acc[0] += s * u[0];
             acc[1] += s * u[1];
             acc[2] += s * u[2];
+        }
+        acc
+    }
+
+    /// The pair force `acc` of a sphere of (requested) radius `r` at `p`
+    /// with its weight added, when a bed settles (`r^3` times the smallest
+    /// sphere's), and the walls' reaction: the part pushing a sphere that
+    /// touches a wall into it is taken away (the step holds it there, see
+    /// `fire`), so a bed at rest has no net force.
+    #[inline(always)]
+    pub(super) fn with_weight(&self, mut acc: [f64; 3], r: f64, p: &[f64; 3]) -> [f64; 3] {
+        if let Some((axis, g)) = self.gravity {
+            let s = r / self.r_min;
+            acc[axis] -= g * (s * s * s);
+            for a in 0..3 {
+                if self.image.periodic[a] {
+                    continue;
+                }
+                let lo = self.origin[a];
+                let (lo_a, hi_a) = (lo + r * self.scale, lo + self.image.len[a] - r * self.scale);
+                if (p[a] <= lo_a && acc[a] < 0.0) || (p[a] >= hi_a && acc[a] > 0.0) {
+                    acc[a] = 0.0;
+                }
+            }
         }
         acc
     }

@@ -21,6 +21,7 @@ fn prefilter_keeps_what_the_exact_test_keeps() {
             origin: grid.lo,
             slack: Some(SLACK),
             avx2: true,
+            gravity: None,
         };
         let mut st = crate::rng::CellStream::new(3, 4, 5);
         let n = 203;
@@ -144,6 +145,7 @@ fn avx2_pair_sums_equal_the_portable_ones() {
                 origin: grid.lo,
                 slack: Some(SLACK),
                 avx2: true,
+                gravity: None,
             };
             for hits in &sets {
                 for ri in [1.0, 0.7] {
@@ -185,6 +187,7 @@ fn slack_grows_with_the_box() {
         r_min: r,
         step: 0.1,
         scale: 1.0,
+        gravity: None,
     };
     let grid = crate::grid::CellGrid::new([0.0; 3], [1.0; 3], [true; 3], 0.0024);
     assert_eq!(f32_slack(&grid, &geo(0.005)), Some(SLACK));

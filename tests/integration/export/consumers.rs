@@ -54,6 +54,7 @@ fn write_file(path: &Path, f: &PackingFile) {
         overlapping_pairs: 0,
         stages_run: "test".into(),
         passing: None,
+        bed: None,
     };
     let particles = LocalParticles {
         position: &f.position,
