@@ -79,6 +79,8 @@ pub(super) struct Minimiser<'a, P: FnMut(&str)> {
     /// The largest `|F|^2 / m` of the last force pass (global; kept only
     /// while `rest` is set).
     max_force2: f64,
+    /// When this rank last printed a progress line (see [`Self::tick`]).
+    said_at: std::time::Instant,
 }
 
 impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
@@ -124,6 +126,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             fault_armed: std::env::var_os(crate::fault::VARIABLE).is_some(),
             rest: None,
             max_force2: f64::INFINITY,
+            said_at: std::time::Instant::now(),
         })
     }
 
@@ -212,6 +215,8 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
                 if self.iteration % PROGRESS_EVERY == 0 || done {
                     self.say(pairs, stalled);
                 }
+            } else {
+                self.tick();
             }
             if converged {
                 return Ok(End::Converged);
@@ -275,6 +280,27 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         Ok(due > 0.0)
     }
 
+    /// A short progress line when [`TICK_SECONDS`] passed since the last
+    /// one: at 10^8 spheres an iteration takes seconds, and the
+    /// [`PROGRESS_EVERY`] lines come hours apart. Rank 0's clock decides
+    /// (only rank 0 prints), and it needs no collective (no pair count),
+    /// so it changes nothing else.
+    fn tick(&mut self) {
+        if self.comm.rank() != 0 || self.said_at.elapsed().as_secs_f64() < TICK_SECONDS {
+            return;
+        }
+        let line = format!(
+            "relax: iteration {}: max overlap {:.3e} of the smaller radius, time step {:.3}, {} re-bins, {:.2} s",
+            self.iteration,
+            self.max_overlap,
+            self.fire.dt,
+            self.rebins,
+            self.clock.elapsed(),
+        );
+        self.said_at = std::time::Instant::now();
+        (self.progress)(&line);
+    }
+
     /// A progress line (the same text on every rank).
     fn say(&mut self, pairs: u64, stalled: bool) {
         if self.last_said == Some(self.iteration) {
@@ -290,6 +316,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         } else {
             String::new()
         };
+        self.said_at = std::time::Instant::now();
         let line = format!(
             "relax: iteration {}: {growth}max overlap {:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {} re-bins, {:.2} s{}",
             self.iteration,
@@ -310,6 +337,9 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         Ok(())
     }
 }
+
+/// Seconds between progress lines at least (see [`Minimiser::tick`]).
+pub(super) const TICK_SECONDS: f64 = 60.0;
 
 /// Iterations without progress after which relaxation stops: at least this,
 /// and at least a quarter of the iterations so far.
