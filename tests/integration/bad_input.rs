@@ -238,3 +238,37 @@ fn a_relaxation_too_big_for_memory_is_refused_with_its_figure() {
         "{stderr}"
     );
 }
+
+#[test]
+fn gravity() {
+    let with = |extra: &[&'static str]| -> Vec<&'static str> {
+        let mut v = vec![
+            "--box",
+            "16,16,40",
+            "--radius",
+            "1",
+            "--target-fraction",
+            "0.3",
+        ];
+        v.extend(extra);
+        v
+    };
+    refused(&with(&["--gravity", "w"]), "--gravity");
+    refused(&with(&["--gravity", "z", "--periodic", "xyz"]), "--gravity");
+    refused(
+        &with(&["--gravity", "z", "--algorithm", "1"]),
+        "--algorithm",
+    );
+    refused(
+        &with(&["--gravity", "z", "--growth-steps", "5"]),
+        "--growth-steps",
+    );
+    refused(
+        &with(&["--gravity", "z", "--checkpoint-every", "5"]),
+        "--checkpoint-every",
+    );
+    refused(
+        &["--box", "16,16,40", "--radius", "1", "--gravity", "z"],
+        "--gravity",
+    );
+}

@@ -1,7 +1,7 @@
 //! Settling under gravity (`--gravity`, issue 9's "dropping"): a bed of one
 //! size is dense below its free surface, holds no overlap and no floating
-//! sphere, reports the same bed on any rank and thread count, and bad
-//! values of the option are refused naming it.
+//! sphere, and reports the same bed on any rank and thread count (bad
+//! values of the option: `bad_input::gravity`).
 
 use crate::common::*;
 use std::f64::consts::PI;
@@ -103,57 +103,4 @@ fn a_settled_bed_is_dense_below_its_surface_and_the_same_on_1_2_3_ranks() {
         let bits = |b: Option<[f64; 3]>| b.map(|b| b.map(f64::to_bits));
         assert_eq!(bits(file.bed), bits(f.bed), "bed figures on {ranks} ranks");
     }
-}
-
-/// Runs packgen with `args`, which must be refused: exit 2, one line naming
-/// `names`, no output.
-fn refused(args: &[&str], names: &str) {
-    let dir = tempdir();
-    let mut cmd = packgen();
-    cmd.args(args).args(["-o", "out.h5"]);
-    let out = run_in(dir.path(), cmd);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
-    assert!(
-        lines[0].contains(names),
-        "{args:?}: '{}' does not name {names}",
-        lines[0]
-    );
-    assert!(!dir.path().join("out.h5").exists(), "{args:?} wrote a file");
-}
-
-#[test]
-fn gravity_bad_values_are_refused_naming_the_option() {
-    let with = |extra: &[&'static str]| -> Vec<&'static str> {
-        let mut v = vec![
-            "--box",
-            "16,16,40",
-            "--radius",
-            "1",
-            "--target-fraction",
-            "0.3",
-        ];
-        v.extend(extra);
-        v
-    };
-    refused(&with(&["--gravity", "w"]), "--gravity");
-    refused(&with(&["--gravity", "z", "--periodic", "xyz"]), "--gravity");
-    refused(
-        &with(&["--gravity", "z", "--algorithm", "1"]),
-        "--algorithm",
-    );
-    refused(
-        &with(&["--gravity", "z", "--growth-steps", "5"]),
-        "--growth-steps",
-    );
-    refused(
-        &with(&["--gravity", "z", "--checkpoint-every", "5"]),
-        "--checkpoint-every",
-    );
-    refused(
-        &["--box", "16,16,40", "--radius", "1", "--gravity", "z"],
-        "--gravity",
-    );
 }
