@@ -25,6 +25,20 @@ set -euo pipefail
 export RAYON_NUM_THREADS=${SLURM_CPUS_PER_TASK:-1}
 ckpt=${PACKGEN_CHECKPOINT:-$SLURM_SUBMIT_DIR/packgen-$SLURM_JOB_ID.ckpt}
 every=${PACKGEN_CHECKPOINT_EVERY:-600}
+# The output path, for a requeue that lands after the file was written.
+out=
+prev=
+for a in "$@"; do
+  case "$prev" in -o | --output) out=$a ;; esac
+  case "$a" in --output=*) out=${a#--output=} ;; esac
+  prev=$a
+done
+if [ ! -f "$ckpt" ] && [ "${SLURM_RESTART_COUNT:-0}" -gt 0 ] && [ -n "$out" ] && [ -f "$out" ]; then
+  # The first run wrote its file (and removed the checkpoint) before the
+  # requeue stopped it: nothing is left to do.
+  echo "packgen job $SLURM_JOB_ID (restart $SLURM_RESTART_COUNT): $out was written before the requeue"
+  exit 0
+fi
 if [ -f "$ckpt" ]; then
   echo "packgen job $SLURM_JOB_ID (restart ${SLURM_RESTART_COUNT:-0}): resuming from $ckpt"
   # The output, the scene and the rest come from the checkpoint; of the

@@ -208,11 +208,13 @@ fn a_requeued_relaxation_job_resumes_to_the_same_bits() {
     let Some(()) = slurm() else { return };
     let scene = [
         "--box",
-        "40,40,40",
+        // About 10 s on one process here: the requeue lands well before
+        // the end (a requeue after the write ends the job at once).
+        "50,50,50",
         "--periodic",
         "xyz",
         "--target-fraction",
-        "0.62",
+        "0.63",
     ];
     let dir = tempdir();
     let d = dir.path();
@@ -309,4 +311,40 @@ fn a_requeued_relaxation_job_resumes_to_the_same_bits() {
         &reference,
         "requeued job vs one process",
     );
+}
+
+/// `jobs/slurm-requeue.sh` restarted after its first run had written the
+/// file and removed the checkpoint (a requeue that lands in the last
+/// moments of a run): it ends at once with exit 0 and leaves the file as it
+/// was, instead of refusing to overwrite it. The script is run directly, as
+/// SLURM's restart would run it (no scheduler needed: this branch runs
+/// neither `srun` nor packgen).
+#[test]
+fn a_requeue_after_the_write_ends_the_job_with_the_file() {
+    let dir = tempdir();
+    let d = dir.path();
+    let out = d.join("done.h5");
+    std::fs::write(&out, b"the first run's file").unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/slurm-requeue.sh");
+    for form in [vec!["-o", "done.h5"], vec!["--output=done.h5"]] {
+        let run = Command::new("bash")
+            .arg(&script)
+            .args(["--box", "20,20,20", "--target-fraction", "0.6"])
+            .args(&form)
+            .env("SLURM_JOB_ID", "7")
+            .env("SLURM_RESTART_COUNT", "1")
+            .env("SLURM_SUBMIT_DIR", d)
+            .env("PATH", "/usr/bin:/bin")
+            .current_dir(d)
+            .output()
+            .expect("bash runs");
+        let said = String::from_utf8_lossy(&run.stdout);
+        assert!(
+            run.status.success(),
+            "{form:?}: {said}{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        assert!(said.contains("was written before the requeue"), "{said}");
+        assert_eq!(std::fs::read(&out).unwrap(), b"the first run's file");
+    }
 }
