@@ -51,12 +51,12 @@ use std::path::Path;
 
 use hdf5::File;
 
+use super::metadata::{
+    array_attr, root_seconds, scalar_attr, stage_names, str_attr, write_diagnostics, Stages,
+};
 use super::signals::Cleanup;
 use super::transfer::Transfer;
-use super::{
-    agree_with_root, array_attr, column, root_seconds, scalar_attr, stage_names, str_attr,
-    sync_file, temporary_path, write_diagnostics, write_temporary, Layout, Stages,
-};
+use super::{agree_with_root, column, sync_file, temporary_path, write_temporary, Layout};
 use crate::comm::Comm;
 use crate::error::{Error, Result};
 use crate::trace::RunTrace;

@@ -3,6 +3,7 @@
 use super::*;
 use crate::comm::Local;
 use crate::trace::{StageTrace, TraceRow};
+use hdf5::types::VarLenUnicode;
 
 fn attrs(n: u64) -> FileAttributes {
     FileAttributes {
