@@ -167,6 +167,31 @@ pub fn mpi_packgen(mpirun: &Path, ranks: usize) -> Command {
     cmd
 }
 
+/// Runs `mpirun -n RANKS packgen ARGS -q --threads THREADS -o NAME` in
+/// `dir`, asserts that it succeeded and that the file records that many
+/// ranks, and reads the file.
+pub fn packing_on_ranks(
+    mpirun: &Path,
+    dir: &Path,
+    ranks: usize,
+    threads: &str,
+    args: &[&str],
+    name: &str,
+) -> PackingFile {
+    let mut cmd = mpi_packgen(mpirun, ranks);
+    cmd.args(args)
+        .args(["-q", "--threads", threads, "-o", name]);
+    let out = run_in(dir, cmd);
+    assert!(
+        out.status.success(),
+        "{args:?} on {ranks} ranks of {threads} threads: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file = read(&dir.join(name));
+    assert_eq!(file.n_ranks, ranks as u64, "{args:?}: ranks in the file");
+    file
+}
+
 /// Asserts that two packings hold the same particles, value for value.
 pub fn assert_same_particles(a: &PackingFile, b: &PackingFile, what: &str) {
     assert_eq!(a.id.len(), b.id.len(), "{what}: particle counts differ");

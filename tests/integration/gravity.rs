@@ -89,16 +89,7 @@ fn a_settled_bed_is_dense_below_its_surface_and_the_same_on_1_2_3_ranks() {
     };
     for ranks in 2..=3 {
         let name = format!("n{ranks}.h5");
-        let mut cmd = mpi_packgen(&mpirun, ranks);
-        cmd.args(BED).args(["-q", "-o", &name, "--threads", "1"]);
-        let out = run_in(dir.path(), cmd);
-        assert!(
-            out.status.success(),
-            "{ranks} ranks: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let file = read(&dir.path().join(&name));
-        assert_eq!(file.n_ranks, ranks as u64);
+        let file = packing_on_ranks(&mpirun, dir.path(), ranks, "1", BED, &name);
         assert_same_particles(&f, &file, &format!("bed: 1 vs {ranks} ranks"));
         let bits = |b: Option<[f64; 3]>| b.map(|b| b.map(f64::to_bits));
         assert_eq!(bits(file.bed), bits(f.bed), "bed figures on {ranks} ranks");

@@ -86,16 +86,7 @@ fn growth_is_the_same_on_1_2_3_4_ranks_and_1_2_threads() {
         };
         for ranks in 1..=4 {
             let name = format!("n{ranks}.h5");
-            let mut cmd = mpi_packgen(&mpirun, ranks);
-            cmd.args(args).args(["-q", "-o", &name, "--threads", "1"]);
-            let out = run_in(dir.path(), cmd);
-            assert!(
-                out.status.success(),
-                "{args:?}, {ranks} ranks: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-            let file = read(&dir.path().join(&name));
-            assert_eq!(file.n_ranks, ranks as u64);
+            let file = packing_on_ranks(&mpirun, dir.path(), ranks, "1", args, &name);
             assert_same_particles(&plain, &file, &format!("{args:?}: 1 vs {ranks} ranks"));
         }
     }

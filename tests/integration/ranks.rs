@@ -116,17 +116,7 @@ fn assert_rank_invariant(mpirun: &Path, what: &str, args: &[&str], tol: &str, st
     let runs = [(1, "1"), (2, "1"), (3, "1"), (4, "1"), (2, "2")];
     for (ranks, threads) in runs {
         let name = format!("n{ranks}t{threads}.h5");
-        let mut cmd = mpi_packgen(mpirun, ranks);
-        cmd.args(args)
-            .args(["-q", "--threads", threads, "-o", &name]);
-        let out = run_in(dir.path(), cmd);
-        assert!(
-            out.status.success(),
-            "{what}, {ranks} ranks: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let file = read(&dir.path().join(&name));
-        assert_eq!(file.n_ranks, ranks as u64);
+        let file = packing_on_ranks(mpirun, dir.path(), ranks, threads, args, &name);
         assert_same_particles(
             &plain,
             &file,
