@@ -290,18 +290,27 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             return;
         }
         let line = format!(
-            "relax: iteration {}: max overlap {:.3e} of the smaller radius, time step {:.3}, {} re-bins, {:.2} s",
+            "relax: iteration {}: max overlap {:.3e} of the smaller radius, time step {:.3}, {} re-bins, {} list builds, {:.2} s",
             self.iteration,
             self.max_overlap,
             self.fire.dt,
             self.rebins,
+            self.list_builds(),
             self.clock.elapsed(),
         );
         self.said_at = std::time::Instant::now();
         (self.progress)(&line);
     }
 
-    /// A progress line (the same text on every rank).
+    /// The force passes that built candidate lists on this rank (each rank
+    /// decides from its own particles; the lists change no bit). The lists
+    /// on levels of cells (wide distributions) are not counted.
+    fn list_builds(&self) -> u64 {
+        self.work.lists.builds
+    }
+
+    /// A progress line (the same text on every rank but the list builds,
+    /// each rank's own; rank 0's line is the one printed).
     fn say(&mut self, pairs: u64, stalled: bool) {
         if self.last_said == Some(self.iteration) {
             return;
@@ -318,11 +327,12 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         };
         self.said_at = std::time::Instant::now();
         let line = format!(
-            "relax: iteration {}: {growth}max overlap {:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {} re-bins, {:.2} s{}",
+            "relax: iteration {}: {growth}max overlap {:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {} re-bins, {} list builds, {:.2} s{}",
             self.iteration,
             self.max_overlap,
             self.fire.dt,
             self.rebins,
+            self.list_builds(),
             self.clock.elapsed(),
             if stalled { " (no progress: stopped)" } else { "" }
         );

@@ -69,6 +69,12 @@ impl<'a> InverseMass<'a> {
         }
     }
 
+    /// The one `1 / mass` of one radius.
+    #[inline(always)]
+    pub(super) fn uniform(&self) -> Option<f64> {
+        self.uniform
+    }
+
     /// `1 / mass` of the particle at store index `i`.
     #[inline(always)]
     pub(super) fn of(&self, i: usize) -> f64 {

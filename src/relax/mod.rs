@@ -178,6 +178,8 @@ struct Geometry {
     limited: [bool; 3],
     /// Smallest radius (masses are relative to it).
     r_min: f64,
+    /// Largest radius (a settling bed's weights are relative to it).
+    r_max: f64,
     /// Largest step of a particle in one iteration is `step * r`.
     step: f64,
     /// Growth factor: the pair law and the walls see radii `scale * r`.
@@ -217,6 +219,7 @@ impl Geometry {
             skin_cap: 0.5 * room,
             limited,
             r_min,
+            r_max,
             step: STEP,
             scale: 1.0,
             gravity: None,

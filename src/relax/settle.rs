@@ -46,8 +46,7 @@ pub(super) fn settle<P: FnMut(&str)>(
     axis: usize,
 ) -> crate::Result<End> {
     let len = m.plan.grid.len[axis];
-    let (r_min, r_max) = super::radius_range(m.plan, m.comm, m.particles);
-    let g = smallest_weight(len, r_min, r_max);
+    let g = smallest_weight(len, m.geo.r_min, m.geo.r_max);
     m.set_gravity(Some((axis, g)))?;
     // `|F|^2 / m` with masses of at least 1: a conservative bound.
     m.rest = Some((REST * g) * (REST * g));

@@ -68,6 +68,8 @@ pub(crate) struct Lists {
     pub(crate) disabled: bool,
     /// Force passes that reused the lists (kept across re-bins).
     pub(crate) reused: u64,
+    /// Force passes that built them (kept across re-bins).
+    pub(crate) builds: u64,
     /// The largest squared displacement of an owned particle since the
     /// reference, as the last FIRE step measured it (taken by the next
     /// [`Lists::usable`]).
@@ -79,6 +81,7 @@ impl Lists {
     pub(crate) fn clear(&mut self) {
         *self = Lists {
             reused: self.reused,
+            builds: self.builds,
             disabled: self.disabled,
             ..Lists::default()
         };
@@ -146,6 +149,7 @@ impl Lists {
     /// Ends a build: `row_ok` tells which rows fit their stretch. Refused
     /// (until the next re-bin) when none did.
     pub(super) fn accept(&mut self, row_ok: Vec<bool>, scale: f64) {
+        self.builds += 1;
         if row_ok.iter().any(|&ok| ok) {
             self.row_ok = row_ok;
             self.valid = true;

@@ -16,6 +16,7 @@
 //! A particle stays within `skin_cap` of the box of the cell it was binned in
 //! (see [`super::Geometry`]), so no pair outside the 27 cells can touch.
 
+use super::fire::InverseMass;
 use super::{Geometry, Work};
 use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
@@ -225,6 +226,7 @@ fn forces_with<const MONO: bool>(
         o,
         seed,
         r_mono,
+        inv_mass: InverseMass::new(particles, law.r_min),
     };
     // Each row's stretch of the lists (empty without them).
     let mut stretches: Vec<(&mut [u32], &mut [u16])> = Vec::with_capacity(items.len());
@@ -313,6 +315,7 @@ struct Row<'a> {
     o: usize,
     seed: u64,
     r_mono: f64,
+    inv_mass: InverseMass<'a>,
 }
 
 impl Row<'_> {
@@ -353,7 +356,6 @@ impl Row<'_> {
         let near = Neighbourhood::of_row(plan, cells.start);
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
-        let inv_m_mono = 1.0 / super::fire::mass(self.r_mono, law.r_min);
         let mut at = 0; // the next particle's first entry in `entries`
         for (k, c) in cells.enumerate() {
             cc[d] = k;
@@ -370,8 +372,7 @@ impl Row<'_> {
             }
             for i in particles.cell(c) {
                 let r0 = if MONO { self.r_mono } else { particles.r(i) }; // requested
-                let mass = || 1.0 / super::fire::mass(r0, law.r_min);
-                let (ri, inv_m) = (r0 * law.scale, if MONO { inv_m_mono } else { mass() });
+                let (ri, inv_m) = (r0 * law.scale, self.inv_mass.of(i));
                 let (e, s) = (self.exact, self.single);
                 let runs_here = || runs.as_ref().expect("runs").as_slice();
                 macro_rules! find {
@@ -472,8 +473,7 @@ impl Row<'_> {
     /// scaled by the one mass (rounding is monotonic, so the same bits as
     /// the maxima of the scaled terms).
     fn scaled<const MONO: bool>(&self, mut stats: Overlaps) -> Overlaps {
-        if MONO {
-            let inv_m = 1.0 / super::fire::mass(self.r_mono, self.law.r_min);
+        if let (true, Some(inv_m)) = (MONO, self.inv_mass.uniform()) {
             stats.max_force2 *= inv_m;
             stats.max_vel2 /= inv_m;
         }

@@ -185,6 +185,7 @@ fn slack_grows_with_the_box() {
         skin_cap: 0.0,
         limited: [true; 3],
         r_min: r,
+        r_max: r,
         step: 0.1,
         scale: 1.0,
         gravity: None,
@@ -194,4 +195,66 @@ fn slack_grows_with_the_box() {
     let s = f32_slack(&grid, &geo(0.0001)).unwrap();
     assert!(s > SLACK && s <= SLACK_MAX, "{s}");
     assert_eq!(f32_slack(&grid, &geo(1e-6)), None);
+}
+
+/// The pair force is minus the gradient of the harmonic pair energy
+/// `(c - |d|)^2 / 2` (checked by central differences), pushes the spheres
+/// apart with `c - |d|`, and is zero from the inflated contact `c` on; the real overlap and the overlapping pair
+/// are counted below the real contact only.
+#[test]
+fn the_pair_force_is_the_gradient_of_the_harmonic_energy() {
+    let grid = crate::grid::CellGrid::new([0.0; 3], [10.0; 3], [false; 3], 2.4);
+    let law = PairLaw {
+        inflate: 1.001,
+        scale: 1.0,
+        r_min: 1.0,
+        image: MinImage::new(&grid),
+        origin: grid.lo,
+        slack: None,
+        avx2: false,
+        gravity: None,
+    };
+    let c: f64 = 2.0 * 1.001;
+    let energy = |d: [f64; 3]| {
+        let d2: f64 = d.iter().map(|x| x * x).sum();
+        if d2 < c * c {
+            (c - d2.sqrt()).powi(2) / 2.0
+        } else {
+            0.0
+        }
+    };
+    let pi = [5.0, 5.0, 5.0];
+    for gap in [0.3, 1.0, 1.9, 1.999, 2.0005, 2.0025, 2.5] {
+        let dir = [0.6, -0.48, 0.64]; // a unit vector
+        let pj = [0, 1, 2].map(|k| pi[k] - gap * dir[k]);
+        let pos = [pi, pj];
+        let exact = Exact { pos: &pos, r: &[] };
+        let (f, worst, ends, zero) = law.sum::<true, false>(exact, &[1], pi, 1.0);
+        let d = [0, 1, 2].map(|k| pi[k] - pj[k]);
+        let h = 1e-6;
+        for k in 0..3 {
+            let (mut up, mut down) = (d, d);
+            up[k] += h;
+            down[k] -= h;
+            let grad = (energy(up) - energy(down)) / (2.0 * h);
+            assert!(
+                (f[k] + grad).abs() < 1e-8,
+                "{gap} {k}: {} vs {}",
+                f[k],
+                -grad
+            );
+        }
+        let along: f64 = (0..3).map(|k| f[k] * dir[k]).sum();
+        if gap < c {
+            assert!((along - (c - gap)).abs() < 1e-12, "{gap}: {along}");
+        } else {
+            assert_eq!(f, [0.0; 3], "{gap}: a force beyond the contact");
+        }
+        assert_eq!(ends, (gap < 2.0) as u64, "{gap}");
+        assert!(
+            ((worst - (2.0 - gap).max(0.0)).abs()) < 1e-12,
+            "{gap}: {worst}"
+        );
+        assert!(!zero);
+    }
 }
