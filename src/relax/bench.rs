@@ -69,6 +69,22 @@ impl Relaxing {
         self.work.lists.reused
     }
 
+    /// Rows of cells whose candidate lists overflowed their budget, summed
+    /// over the builds so far.
+    pub fn rows_over_budget(&self) -> u64 {
+        self.work.lists.rows_over
+    }
+
+    /// Mean candidate-list length per owned particle at the last build.
+    pub fn mean_list_length(&self) -> f64 {
+        self.work.lists.mean_length()
+    }
+
+    /// Force passes so far that built the candidate lists.
+    pub fn list_builds(&self) -> u64 {
+        self.work.lists.builds
+    }
+
     /// The centres of the held particles, in store order.
     pub fn positions(&self) -> &[[f64; 3]] {
         &self.work.pos

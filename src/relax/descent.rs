@@ -290,7 +290,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             return;
         }
         let line = format!(
-            "relax: iteration {}: max overlap {:.3e} of the smaller radius, time step {:.3}, {} re-bins, {} list builds, {:.2} s",
+            "relax: iteration {}: max overlap {:.3e} of the smaller radius, time step {:.3}, {} re-bins, {}, {:.2} s",
             self.iteration,
             self.max_overlap,
             self.fire.dt,
@@ -303,10 +303,18 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
     }
 
     /// The force passes that built candidate lists on this rank (each rank
-    /// decides from its own particles; the lists change no bit). The lists
-    /// on levels of cells (wide distributions) are not counted.
-    fn list_builds(&self) -> u64 {
-        self.work.lists.builds
+    /// decides from its own particles; the lists change no bit), and the
+    /// rows of cells whose lists did not fit (they ran the exact test). The
+    /// lists on levels of cells (wide distributions) are not counted.
+    fn list_builds(&self) -> String {
+        let lists = &self.work.lists;
+        match lists.rows_over {
+            0 => format!("{} list builds", lists.builds),
+            over => format!(
+                "{} list builds ({over} rows over the list budget)",
+                lists.builds
+            ),
+        }
     }
 
     /// A progress line (the same text on every rank but the list builds,
@@ -327,7 +335,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
         };
         self.said_at = std::time::Instant::now();
         let line = format!(
-            "relax: iteration {}: {growth}max overlap {:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {} re-bins, {} list builds, {:.2} s{}",
+            "relax: iteration {}: {growth}max overlap {:.3e} of the smaller radius, {pairs} overlapping pairs, time step {:.3}, {} re-bins, {}, {:.2} s{}",
             self.iteration,
             self.max_overlap,
             self.fire.dt,

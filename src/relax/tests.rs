@@ -35,10 +35,15 @@ fn place(
         periodic,
         2.0 * sizes.r_max() * (1.0 + RELAX_SKIN),
     );
+    place_on(grid, &sizes, target, seed)
+}
+
+/// [`place`] on the cells of `grid` (its axes in any order).
+fn place_on(grid: CellGrid, sizes: &SizeDistribution, target: f64, seed: u64) -> Setup {
     let plan = Plan::new(grid, 0, 1).unwrap();
     let params = InsertParams {
         seed,
-        sizes: &sizes,
+        sizes,
         insertion_fraction: target * 1.1,
     };
     let mut particles = insert(&plan, &params);
@@ -333,18 +338,18 @@ fn an_allocation_that_fails_is_a_typed_one_line_error() {
 #[test]
 fn bytes_per_sphere_covers_the_peak_columns() {
     // An iteration's peak: store (centre, id), velocity and force (f32),
-    // single-precision centres, candidate lists at their budget (9.5
+    // single-precision centres, candidate lists at their budget (11
     // entries of 4 bytes and a 2-byte count), slack; a radius column (and
     // its single-precision copy) when they vary. A re-binning's (the new
     // centres and the order instead of the lists) is lower.
-    assert_eq!(bytes_per_sphere(true, false), 120.0);
-    assert_eq!(bytes_per_sphere(false, false), 132.0);
+    assert_eq!(bytes_per_sphere(true, false), 126.0);
+    assert_eq!(bytes_per_sphere(false, false), 138.0);
     // On levels of cells: the store, velocity and force, the index (order,
     // key, cell starts at 4 cells per sphere), the level-ordered copies
     // (centre, radius, id, single-precision columns, force, position) and
     // the lists (20 entries of 4 bytes and a 4-byte count), slack.
     assert_eq!(bytes_per_sphere(false, true), 256.0);
-    assert_eq!(bytes_per_sphere(true, true), 120.0);
+    assert_eq!(bytes_per_sphere(true, true), 126.0);
     assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }
@@ -440,4 +445,37 @@ fn wide_candidate_lists_change_no_bit() {
         a.passes_with_lists()
     );
     assert_eq!(b.passes_with_lists(), 0);
+}
+
+/// Rows of cells as long as those of radius 0.001 of the box (about 570
+/// spheres in 25 rows along x) relaxed toward 0.62: late in the descent the lists
+/// hold more than the old budget of 9.5 entries per sphere on average, and
+/// no row may overflow the budget then (a row that does runs the exact
+/// test, several times slower). The start, near an ideal gas, may.
+#[test]
+fn long_rows_fit_their_list_budget() {
+    let grid = CellGrid::new(
+        [0.0; 3],
+        [700.0, 12.0, 12.0],
+        [true; 3],
+        2.0 * (1.0 + RELAX_SKIN),
+    );
+    // Slab axis y, rows along x (the slab axis would be the long one).
+    let grid = CellGrid {
+        order: [1, 2, 0],
+        ..grid
+    };
+    let s = place_on(grid, &SizeDistribution::Mono(1.0), 0.62, 4);
+    let mut r = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
+    let mut early = 0;
+    for it in 0..300 {
+        r.iteration(&s.plan, &Local);
+        if it == 50 {
+            early = r.rows_over_budget();
+        }
+    }
+    let mean = r.mean_list_length();
+    assert!(mean > 9.5 && mean < 11.0, "{mean} entries per sphere");
+    assert!(r.list_builds() > 30, "{} list builds", r.list_builds());
+    assert_eq!(r.rows_over_budget(), early, "rows over budget late");
 }

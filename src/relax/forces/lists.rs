@@ -27,8 +27,13 @@ use super::*;
 pub(super) const SKIN: f64 = 0.2;
 
 /// Largest average list length per owned sphere (4 bytes each, plus a
-/// 2-byte count): beyond it the lists are not kept.
-pub const MAX_PER_SPHERE: f64 = 9.5;
+/// 2-byte count): beyond it a row's lists are not kept. Why 11: late in a
+/// descent to 0.60 the mean list length reaches about 9.5 per sphere, and
+/// some rows of cells hold more than the mean. With 9.5 and rows of about
+/// 570 spheres (those of radius 0.001 of the box) up to 360 of 1760 rows
+/// overflowed and ran the exact test (77 s against 62 s with 11, the same
+/// 363 iterations); `relax::tests::long_rows_fit_their_list_budget`.
+pub const MAX_PER_SPHERE: f64 = 11.0;
 
 /// Bytes the lists may hold per owned sphere, the rows' extra room aside
 /// (see [`crate::relax::bytes_per_sphere`]).
@@ -70,6 +75,9 @@ pub(crate) struct Lists {
     pub(crate) reused: u64,
     /// Force passes that built them (kept across re-bins).
     pub(crate) builds: u64,
+    /// Rows of cells whose lists did not fit their stretch, summed over
+    /// the builds (kept across re-bins).
+    pub(crate) rows_over: u64,
     /// The largest squared displacement of an owned particle since the
     /// reference, as the last FIRE step measured it (taken by the next
     /// [`Lists::usable`]).
@@ -82,9 +90,16 @@ impl Lists {
         *self = Lists {
             reused: self.reused,
             builds: self.builds,
+            rows_over: self.rows_over,
             disabled: self.disabled,
             ..Lists::default()
         };
+    }
+
+    /// Mean list length per owned particle at the last build.
+    pub(crate) fn mean_length(&self) -> f64 {
+        let total: u64 = self.counts.iter().map(|&c| u64::from(c)).sum();
+        total as f64 / self.counts.len().max(1) as f64
     }
 
     /// Room for a build: `entries` slots and `owned` counts (allocated once
@@ -150,6 +165,7 @@ impl Lists {
     /// (until the next re-bin) when none did.
     pub(super) fn accept(&mut self, row_ok: Vec<bool>, scale: f64) {
         self.builds += 1;
+        self.rows_over += row_ok.iter().filter(|&&ok| !ok).count() as u64;
         if row_ok.iter().any(|&ok| ok) {
             self.row_ok = row_ok;
             self.valid = true;
