@@ -447,11 +447,12 @@ fn wide_candidate_lists_change_no_bit() {
     assert_eq!(b.passes_with_lists(), 0);
 }
 
-/// Rows of cells as long as those of radius 0.001 of the box (about 570
-/// spheres in 25 rows along x) relaxed toward 0.62: late in the descent the lists
-/// hold more than the old budget of 9.5 entries per sphere on average, and
-/// no row may overflow the budget then (a row that does runs the exact
-/// test, several times slower). The start, near an ideal gas, may.
+/// Rows of about 600 spheres (25 rows along x; those of radius 0.001 of
+/// the box hold about 820) relaxed toward 0.62: late in the descent the
+/// lists hold more than the old budget of 9.5 entries per sphere on
+/// average, and no row may overflow the budget then (a row that does runs
+/// the exact test, several times slower). The start, near an ideal gas,
+/// may.
 #[test]
 fn long_rows_fit_their_list_budget() {
     let grid = CellGrid::new(

@@ -29,8 +29,8 @@ pub(super) const SKIN: f64 = 0.2;
 /// Largest average list length per owned sphere (4 bytes each, plus a
 /// 2-byte count): beyond it a row's lists are not kept. Why 11: late in a
 /// descent to 0.60 the mean list length reaches about 9.5 per sphere, and
-/// some rows of cells hold more than the mean. With 9.5 and rows of about
-/// 570 spheres (those of radius 0.001 of the box) up to 360 of 1760 rows
+/// some rows of cells hold more than the mean. With 9.5 and rows of 416
+/// cells (as at radius 0.001 of the box) up to 360 of 1760 rows
 /// overflowed and ran the exact test (77 s against 62 s with 11, the same
 /// 363 iterations); `relax::tests::long_rows_fit_their_list_budget`.
 pub const MAX_PER_SPHERE: f64 = 11.0;
