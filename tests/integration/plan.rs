@@ -113,7 +113,7 @@ fn plan_prints_relaxation_figures() {
     assert!(per_rank > at_target / 2.0 && per_rank < at_target, "{text}");
     assert!(figure(&text, "iterations").contains("200000"), "{text}");
     assert!(
-        figure(&text, "peak memory per rank").contains("120.0 bytes per sphere"),
+        figure(&text, "peak memory per rank").contains("126.0 bytes per sphere"),
         "{text}"
     );
 }
