@@ -295,18 +295,19 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             self.max_overlap,
             self.fire.dt,
             self.rebins,
-            self.list_builds(),
+            self.lists_said(),
             self.clock.elapsed(),
         );
         self.said_at = std::time::Instant::now();
         (self.progress)(&line);
     }
 
-    /// The force passes that built candidate lists on this rank (each rank
-    /// decides from its own particles; the lists change no bit), and the
-    /// rows of cells whose lists did not fit (they ran the exact test). The
-    /// lists on levels of cells (wide distributions) are not counted.
-    fn list_builds(&self) -> String {
+    /// What the progress lines say of the candidate lists: the force passes
+    /// that built them on this rank (each rank decides from its own
+    /// particles; the lists change no bit), and the rows of cells whose
+    /// lists did not fit (they ran the exact test). The lists on levels of
+    /// cells (wide distributions) are not counted.
+    fn lists_said(&self) -> String {
         let lists = &self.work.lists;
         match lists.rows_over {
             0 => format!("{} list builds", lists.builds),
@@ -340,7 +341,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             self.max_overlap,
             self.fire.dt,
             self.rebins,
-            self.list_builds(),
+            self.lists_said(),
             self.clock.elapsed(),
             if stalled { " (no progress: stopped)" } else { "" }
         );

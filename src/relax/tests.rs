@@ -451,7 +451,7 @@ fn wide_candidate_lists_change_no_bit() {
 /// the box hold about 820) relaxed toward 0.62: late in the descent the
 /// lists hold more than the old budget of 9.5 entries per sphere on
 /// average, and no row may overflow the budget then (a row that does runs
-/// the exact test, several times slower). The start, near an ideal gas,
+/// the exact test instead of its lists). The start, near an ideal gas,
 /// may.
 #[test]
 fn long_rows_fit_their_list_budget() {
