@@ -175,9 +175,9 @@ fn ranks_on_one_node_share_its_memory() {
         .find(|l| l.starts_with("MemAvailable:"))
         .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
         .expect("MemAvailable in /proc/meminfo");
-    // Spheres of radius 1 at 0.6: volume per sphere 4.19 / 0.6; 126 bytes
-    // each (relax::bytes_per_sphere, one radius).
-    let spheres = 1.2 * kib * 1024.0 / 126.0;
+    // Spheres of radius 1 at 0.6: volume per sphere 4.19 / 0.6; the bytes
+    // of each from relax::bytes_per_sphere (one radius).
+    let spheres = 1.2 * kib * 1024.0 / packgen::relax::bytes_per_sphere(true, false);
     let side = (spheres * 4.18879 / 0.6).cbrt();
     let dir = tempdir();
     let mut cmd = mpi_packgen(&mpirun, 2);

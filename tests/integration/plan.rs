@@ -112,8 +112,10 @@ fn plan_prints_relaxation_figures() {
     let per_rank = number(&text, "spheres per rank");
     assert!(per_rank > at_target / 2.0 && per_rank < at_target, "{text}");
     assert!(figure(&text, "iterations").contains("200000"), "{text}");
+    // One radius: the library's own figure, so the test follows the budget.
+    let bytes = packgen::relax::bytes_per_sphere(true, false);
     assert!(
-        figure(&text, "peak memory per rank").contains("126.0 bytes per sphere"),
+        figure(&text, "peak memory per rank").contains(&format!("{bytes:.1} bytes per sphere")),
         "{text}"
     );
 }
