@@ -208,9 +208,12 @@ fn a_requeued_relaxation_job_resumes_to_the_same_bits() {
     let Some(()) = slurm() else { return };
     let scene = [
         "--box",
-        // About 10 s on one process here: the requeue lands well before
-        // the end (a requeue after the write ends the job at once).
-        "50,50,50",
+        // 77 006 spheres, 7.6 s of relaxation on one process here: the
+        // first checkpoint comes after 0.5 s, so the requeue has seconds to
+        // land before the end. With box 50 (1.6 s on 2 ranks) a CI run's
+        // requeue landed after the write, and the job ended without
+        // resuming (a requeue after the write ends the job at once).
+        "80,80,80",
         "--periodic",
         "xyz",
         "--target-fraction",
