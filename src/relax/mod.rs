@@ -292,7 +292,7 @@ impl Work {
 /// the new copy of the centres and the sort's order) and an iteration (the
 /// store, velocities and forces, and either the single-precision columns
 /// and the candidate lists at their budget, or, for a wide distribution on
-/// levels of cells, the level-ordered copies, index and lists). `mono`: one
+/// levels of cells, the index, its single-precision columns and the lists). `mono`: one
 /// radius for all (no radius column); `wide`: radii that span more than a
 /// factor of two (levels of cells may be chosen).
 pub fn bytes_per_sphere(mono: bool, wide: bool) -> f64 {

@@ -345,10 +345,10 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     assert_eq!(bytes_per_sphere(true, false), 126.0);
     assert_eq!(bytes_per_sphere(false, false), 138.0);
     // On levels of cells: the store, velocity and force, the index (order,
-    // key, cell starts at 4 cells per sphere), the level-ordered copies
-    // (centre, radius, id, single-precision columns, force, position) and
-    // the lists (20 entries of 4 bytes and a 4-byte count), slack.
-    assert_eq!(bytes_per_sphere(false, true), 256.0);
+    // key, cell starts at 4 cells per sphere), its single-precision
+    // columns (centre and radius) and the lists (20 entries of 4 bytes and
+    // a 4-byte count), slack: no level-ordered copy of the store.
+    assert_eq!(bytes_per_sphere(false, true), 200.0);
     assert_eq!(bytes_per_sphere(true, true), 126.0);
     assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);

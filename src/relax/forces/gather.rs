@@ -70,19 +70,22 @@ impl Single {
             Radii::PerParticle(v) => Some(&v[..]),
             Radii::Uniform(_) => None,
         };
-        self.build_from(pos, radii, origin, scale)
+        self.build_through(pos, radii, None, origin, scale)
     }
 
-    /// The columns of `pos` and of the radii `radii` (when they vary)
-    /// scaled by `scale`, relative to `origin`. Fallible.
-    pub(super) fn build_from(
+    /// The columns of `pos` and `radii` (scaled by `scale`) relative to
+    /// `origin`, in the order `order` (entry `k` of the columns is point
+    /// `order[k]`; all of them in their own order without it). Fallible.
+    pub(super) fn build_through(
         &mut self,
         pos: &[[f64; 3]],
         radii: Option<&[f64]>,
+        order: Option<&[u32]>,
         origin: [f64; 3],
         scale: f64,
     ) -> crate::Result<()> {
-        let n = pos.len();
+        let n = order.map_or(pos.len(), <[u32]>::len);
+        let at = |k: usize| order.map_or(k, |o| o[k] as usize);
         let fill = |out: &mut Vec<f32>, f: &(dyn Fn(usize) -> f32 + Sync)| -> crate::Result<()> {
             if out.len() != n + 8 {
                 *out = Vec::new();
@@ -99,11 +102,11 @@ impl Single {
                 .for_each(|(i, v)| *v = f(i));
             Ok(())
         };
-        fill(&mut self.x, &|i| (pos[i][0] - origin[0]) as f32)?;
-        fill(&mut self.y, &|i| (pos[i][1] - origin[1]) as f32)?;
-        fill(&mut self.z, &|i| (pos[i][2] - origin[2]) as f32)?;
+        fill(&mut self.x, &|k| (pos[at(k)][0] - origin[0]) as f32)?;
+        fill(&mut self.y, &|k| (pos[at(k)][1] - origin[1]) as f32)?;
+        fill(&mut self.z, &|k| (pos[at(k)][2] - origin[2]) as f32)?;
         if let Some(v) = radii {
-            fill(&mut self.r, &|i| (v[i] * scale) as f32)?;
+            fill(&mut self.r, &|k| (v[at(k)] * scale) as f32)?;
         }
         Ok(())
     }

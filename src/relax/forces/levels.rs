@@ -2,18 +2,20 @@
 //! levels of cells ([`crate::levels`]) and kept in lists with a skin.
 //!
 //! A pass that builds the lists indexes the held particles by levels of
-//! cells and copies their centres into that order, so that a particle's
-//! candidates of each level are runs of the copy (the cells of that level
-//! within its own reach, widened by the skin). The single-precision
-//! prefilter of the single grid's kernel keeps those within `(1 + SKIN)`
-//! contacts, and the list of each owned particle holds them (as positions
-//! in the copy) sorted by id. Later passes refresh the copy's centres and
-//! reuse the lists while no held particle has moved more than `SKIN` of its
-//! own (grown, inflated) radius since the build (measured against the
-//! single-precision columns of the build, with their rounding): a pair left
-//! out was at least `(1 + SKIN)` contacts apart, and the two moves together
-//! cannot close the skin of both. The sums read the copy, whose order keeps
-//! neighbours near in memory.
+//! cells, with single-precision columns of their centres and radii in that
+//! order, so that a particle's candidates of each level are runs of the
+//! columns (the cells of that level within its own reach, widened by the
+//! skin). The single-precision prefilter of the single grid's kernel keeps
+//! those within `(1 + SKIN)` contacts, and the list of each owned particle
+//! holds them (as store positions) sorted by id. Later passes reuse the
+//! lists while no held particle has moved more than `SKIN` of its own
+//! (grown, inflated) radius since the build (measured against the columns
+//! of the build, with their rounding): a pair left out was at least
+//! `(1 + SKIN)` contacts apart, and the two moves together cannot close the
+//! skin of both. The exact sums read the store's centres and radii in
+//! place: no copy in level order is kept (the store's cells, one largest
+//! diameter wide and in id order, keep a fine sphere's neighbours within a
+//! few kilobytes of each other).
 //!
 //! The pair sums run over a particle's list in id order, so a force's bits
 //! depend on the set of touching pairs alone: the same on every rank, for
@@ -35,29 +37,19 @@ const SKIN: f64 = 0.5;
 /// Particles per parallel chunk (in level order).
 const CHUNK: usize = 512;
 
-/// The copies and lists a pass with levels works on (kept from pass to
+/// The index and lists a pass with levels works on (kept from pass to
 /// pass, freed at a re-bin).
 #[derive(Clone, Default)]
 pub(crate) struct Wide {
     /// The index of the held particles by level cells.
     index: Index,
-    /// Centres in level order (refreshed at every pass).
-    pos: Vec<[f64; 3]>,
-    /// Unscaled radii in level order.
-    r: Vec<f64>,
-    /// Ids in level order (the lists' order).
-    id: Vec<u64>,
-    /// Single-precision columns of the copy at the last build (the
+    /// Single-precision columns in level order at the last build (the
     /// prefilter's, and the reference of the moves since).
     single: Single,
-    /// Forces in level order (owned particles; zero for the ghosts).
-    out: Vec<[f32; 3]>,
-    /// Position in level order of each held particle (store order).
-    at: Vec<u32>,
-    /// The lists of each chunk of the level order, particle after
-    /// particle: positions in the copy, by id.
+    /// The lists of each chunk of the owned particles (store order),
+    /// particle after particle: store positions of the candidates, by id.
     lists: Vec<Vec<u32>>,
-    /// List length of each particle, in level order (0 for ghosts).
+    /// List length of each owned particle, in store order.
     counts: Vec<u32>,
     /// The lists hold every pair within `(1 + SKIN)` contacts of the
     /// reference.
@@ -69,7 +61,7 @@ pub(crate) struct Wide {
 }
 
 impl Wide {
-    /// Frees the copies and lists (a re-bin: the store changes).
+    /// Frees the index and lists (a re-bin: the store changes).
     pub(crate) fn clear(&mut self) {
         *self = Wide::default();
     }
@@ -80,15 +72,11 @@ impl Wide {
 /// 10-14 (the most, 13.7, at 0.63 in a periodic lognormal box of 4).
 const MAX_PER_SPHERE: f64 = 20.0;
 
-/// Bytes per held sphere the copies, the index and the lists hold (the
-/// lists at [`MAX_PER_SPHERE`]).
+/// Bytes per held sphere the index, the columns and the lists hold (the
+/// lists at [`MAX_PER_SPHERE`]). The kernel reads the store's centres,
+/// radii and ids through the index, so it keeps no copy of them.
 pub const BYTES_PER_SPHERE: f64 = crate::levels::Index::BYTES_PER_POINT
-    + 24.0 // reference centres
-    + 8.0 // radii
-    + 8.0 // ids
     + 16.0 // single-precision columns
-    + 12.0 // forces in level order
-    + 4.0 // position in level order
     + 4.0 // list length
     + 4.0 * MAX_PER_SPHERE; // list entries
 
@@ -102,6 +90,9 @@ pub(super) fn forces_levels(
     seed: u64,
     levels: &Levels,
 ) -> crate::Result<Overlaps> {
+    let Radii::PerParticle(radii) = &particles.radius else {
+        unreachable!("levels need per-particle radii");
+    };
     let law = PairLaw::for_pass(plan, geo);
     // Without the prefilter (which takes the skin) the exact test finds
     // the candidates at every pass (and so without lists, for the test
@@ -112,13 +103,14 @@ pub(super) fn forces_levels(
         0.0
     };
     let skin = if work.wide.refused { 0.0 } else { skin };
-    let reuse = skin > 0.0 && usable(&mut work.wide, &law, &work.pos);
+    let reuse = skin > 0.0 && usable(&work.wide, &law, &work.pos, radii);
     work.lists.reused += reuse as u64;
     if !reuse {
         build(
             plan,
-            particles,
             &work.pos,
+            work.owned.len(),
+            radii,
             &mut work.wide,
             &law,
             levels,
@@ -130,11 +122,12 @@ pub(super) fn forces_levels(
     let o = owned.start;
     let fold = plan.grid.periodic.iter().any(|&p| p);
     let vel = &work.vel;
-    let (order, index, ids) = (&wide.index.order, &wide.index, &wide.id);
-    let (copy, single) = (
+    let ids = &particles.id;
+    let (order, index) = (&wide.index.order, &wide.index);
+    let (store, single) = (
         Exact {
-            pos: &wide.pos,
-            r: &wide.r,
+            pos: &work.pos,
+            r: radii,
         },
         &wide.single,
     );
@@ -142,34 +135,31 @@ pub(super) fn forces_levels(
     let reach_factor = law.scale * law.inflate * (1.0 + skin);
     let lists = &mut wide.lists;
     if !reuse {
-        lists.resize_with(wide.out.len().div_ceil(CHUNK), Vec::new);
+        lists.resize_with(owned.len().div_ceil(CHUNK), Vec::new);
     }
-    let stats = wide
-        .out
+    // The owned particles in store order (cell after cell of the single
+    // grid, whose cells keep a particle's neighbours close in memory: in
+    // level order, the sums' reads of the store ran 1.5 times slower).
+    let stats = work
+        .force
         .par_chunks_mut(CHUNK)
         .zip(wide.counts.par_chunks_mut(CHUNK))
         .zip(lists.par_iter_mut())
         .enumerate()
         .map_init(
-            || (Vec::new(), Vec::new()),
-            |(runs, hits): &mut (Vec<(usize, usize)>, Vec<u32>), (chunk, ((out, cnt), list))| {
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(runs, hits, built): &mut (Vec<(usize, usize)>, Vec<u32>, Vec<u32>),
+             (chunk, ((out, cnt), list))| {
                 let mut stats = Overlaps::default();
-                if !reuse {
-                    list.clear();
-                }
+                built.clear();
                 let mut at = 0;
-                for (k, f_out) in out.iter_mut().enumerate() {
-                    let j = chunk * CHUNK + k;
-                    let i = order[j] as usize;
-                    if !owned.contains(&i) {
-                        *f_out = [0.0; 3];
-                        cnt[k] = 0;
-                        continue;
-                    }
-                    let (p, r0) = (copy.pos[j], copy.r[j]);
+                for (k, (f_out, count)) in out.iter_mut().zip(cnt.iter_mut()).enumerate() {
+                    let i = o + chunk * CHUNK + k;
+                    let (p, r0) = (store.pos[i], store.r[i]);
                     let ri = r0 * law.scale;
                     if !reuse {
-                        // The candidates of every level, by id.
+                        // The candidates of every level (positions in
+                        // level order, then in the store), by id.
                         runs.clear();
                         for (l, &upper) in uppers.iter().enumerate() {
                             index.runs(l, &p, (r0 + upper) * reach_factor, runs);
@@ -178,27 +168,44 @@ pub(super) fn forces_levels(
                         if hits.len() < room {
                             hits.resize(room, 0);
                         }
+                        // Every position may be a hit (the particle itself
+                        // too: it is dropped once in store positions).
+                        let (slot, anyone) = (|q: usize| order[q] as usize, usize::MAX);
                         let n = if fold {
-                            law.candidates::<false, true>(copy, single, skin, runs, j, p, ri, hits)
+                            law.candidates_through::<false, true>(
+                                store, slot, single, skin, runs, anyone, p, ri, hits,
+                            )
                         } else {
-                            law.candidates::<false, false>(copy, single, skin, runs, j, p, ri, hits)
+                            law.candidates_through::<false, false>(
+                                store, slot, single, skin, runs, anyone, p, ri, hits,
+                            )
                         };
-                        let found = &mut hits[..n];
+                        let mut kept = 0;
+                        for m in 0..n {
+                            let q = order[hits[m] as usize];
+                            hits[kept] = q;
+                            kept += (q as usize != i) as usize;
+                        }
+                        let (n, found) = (kept, &mut hits[..kept]);
                         found.sort_unstable_by_key(|&q| ids[q as usize]);
-                        list.extend_from_slice(found);
-                        cnt[k] = n as u32;
+                        built.extend_from_slice(found);
+                        *count = n as u32;
                     }
-                    let n = cnt[k] as usize;
-                    let found = &list[at..at + n];
+                    let n = *count as usize;
+                    let found = if reuse {
+                        &list[at..at + n]
+                    } else {
+                        &built[at..at + n]
+                    };
                     at += n;
                     let (mut acc, worst, ends, coincident) =
-                        law.sum_any::<false>(fold, copy, found, p, ri);
+                        law.sum_any::<false>(fold, store, found, p, ri);
                     if coincident {
                         let others = found.iter().map(|&q| {
                             let q = q as usize;
-                            (copy.pos[q], copy.r[q], ids[q])
+                            (store.pos[q], store.r[q], ids[q])
                         });
-                        acc = law.tie_sum(p, r0, ids[j], others, seed);
+                        acc = law.tie_sum(p, r0, ids[i], others, seed);
                     }
                     let acc = law.with_weight(acc, r0, &p);
                     let f = acc.map(|x| x as f32);
@@ -209,6 +216,17 @@ pub(super) fn forces_levels(
                     stats.pair_ends += ends;
                     stats.max_force2 = stats.max_force2.max(t[1]);
                     stats.max_vel2 = stats.max_vel2.max(t[2]);
+                }
+                if !reuse {
+                    // Built in the thread's buffer, kept at its length (and
+                    // an eighth more, for the next builds): grown by
+                    // doubling, the lists would hold up to twice that.
+                    if list.capacity() < built.len() {
+                        *list = Vec::new();
+                        *list = Vec::with_capacity(built.len() + built.len() / 8);
+                    }
+                    list.clear();
+                    list.extend_from_slice(built);
                 }
                 stats
             },
@@ -226,27 +244,19 @@ pub(super) fn forces_levels(
         wide.valid = skin > 0.0 && fits;
         wide.scale = law.scale;
     }
-    let (out, at) = (&wide.out, &wide.at);
-    work.force
-        .par_iter_mut()
-        .enumerate()
-        .with_min_len(8192)
-        .for_each(|(k, f)| *f = out[at[o + k] as usize]);
     Ok(stats)
 }
 
 /// Whether the lists of `wide` still hold every pair that may touch under
 /// `law`: built at its growth factor, and no held particle (store order,
-/// centres `pos`) has moved more than `SKIN` of its grown, inflated radius
-/// since (measured against the single-precision reference, with its
-/// rounding: a few ulps of the largest coordinate). The copies are
-/// refreshed first, so the test reads the copies, the reference and the
-/// radii in the same (level) order.
-fn usable(wide: &mut Wide, law: &PairLaw, pos: &[[f64; 3]]) -> bool {
-    if !wide.valid || wide.scale != law.scale || wide.at.len() != pos.len() {
+/// centres `pos`, radii `radii`) has moved more than `SKIN` of its grown,
+/// inflated radius since (measured against the single-precision
+/// reference, with its rounding: a few ulps of the largest coordinate).
+fn usable(wide: &Wide, law: &PairLaw, pos: &[[f64; 3]], radii: &[f64]) -> bool {
+    let order = &wide.index.order;
+    if !wide.valid || wide.scale != law.scale || order.len() != pos.len() {
         return false;
     }
-    refresh(wide, pos);
     let cols = &wide.single;
     let reach = (0..3)
         .map(|k| law.image.len[k] + law.origin[k].abs())
@@ -254,12 +264,12 @@ fn usable(wide: &mut Wide, law: &PairLaw, pos: &[[f64; 3]]) -> bool {
     let rounding = 4.0 * reach * f32::EPSILON as f64;
     let f = SKIN * law.scale * law.inflate;
     let o = law.origin;
-    wide.pos
+    order
         .par_iter()
-        .zip(wide.r.par_iter())
         .enumerate()
         .with_min_len(8192)
-        .all(|(k, (p, &r))| {
+        .all(|(k, &i)| {
+            let (p, r) = (pos[i as usize], radii[i as usize]);
             let q = [cols.x[k], cols.y[k], cols.z[k]];
             let d = [0, 1, 2].map(|a| law.image.fold(a, p[a] - o[a] - q[a] as f64));
             let allowed = f * r - rounding;
@@ -267,71 +277,34 @@ fn usable(wide: &mut Wide, law: &PairLaw, pos: &[[f64; 3]]) -> bool {
         })
 }
 
-/// The copy's centres from the store's (`pos`), in level order.
-fn refresh(wide: &mut Wide, pos: &[[f64; 3]]) {
-    let order = &wide.index.order;
-    wide.pos
-        .par_iter_mut()
-        .zip(order.par_iter())
-        .with_min_len(8192)
-        .for_each(|(p, &i)| *p = pos[i as usize]);
-}
-
-/// Indexes the held particles (centres `pos`) by the levels' cells, and
-/// copies their centres and radii into that order (with the
-/// single-precision columns when the prefilter runs). The lists are
-/// rebuilt by the pass that follows.
+/// Indexes the held particles (centres `pos`, radii `radii`) by the
+/// levels' cells (with the single-precision columns in that order when the
+/// prefilter runs). The lists are rebuilt by the pass that follows.
+#[allow(clippy::too_many_arguments)]
 fn build(
     plan: &Plan,
-    particles: &Particles,
     pos: &[[f64; 3]],
+    owned: usize,
+    radii: &[f64],
     wide: &mut Wide,
     law: &PairLaw,
     levels: &Levels,
     skin: f64,
 ) -> crate::Result<()> {
-    let Radii::PerParticle(radii) = &particles.radius else {
-        unreachable!("levels need per-particle radii");
-    };
     wide.valid = false;
     let reach_factor = law.scale * law.inflate * (1.0 + skin);
     let grids = (0..levels.len())
         .map(|l| levels.grid(l, &plan.grid, reach_factor))
         .collect();
     wide.index.build(levels, grids, pos, |i| radii[i])?;
-    let n = pos.len();
-    let what = "relaxation (level copies)";
-    if wide.pos.len() != n {
-        fn fresh<T: Clone>(v: &mut Vec<T>, n: usize, x: T, what: &str) -> crate::Result<()> {
-            *v = Vec::new();
-            *v = crate::error::try_filled(n, x, what)?;
-            Ok(())
-        }
-        fresh(&mut wide.pos, n, [0.0; 3], what)?;
-        fresh(&mut wide.r, n, 0.0, what)?;
-        fresh(&mut wide.id, n, 0u64, what)?;
-        fresh(&mut wide.out, n, [0.0f32; 3], what)?;
-        fresh(&mut wide.at, n, 0u32, what)?;
-        fresh(&mut wide.counts, n, 0u32, what)?;
-    }
-    let order = &wide.index.order;
-    wide.pos
-        .par_iter_mut()
-        .zip(wide.r.par_iter_mut())
-        .zip(wide.id.par_iter_mut())
-        .zip(order.par_iter())
-        .with_min_len(8192)
-        .for_each(|(((p, r), id), &i)| {
-            *p = pos[i as usize];
-            *r = radii[i as usize];
-            *id = particles.id[i as usize];
-        });
-    for (k, &i) in order.iter().enumerate() {
-        wide.at[i as usize] = k as u32;
+    if wide.counts.len() != owned {
+        wide.counts = Vec::new();
+        wide.counts = crate::error::try_filled(owned, 0u32, "relaxation (list lengths)")?;
     }
     if law.slack.is_some() {
+        let order = Some(&wide.index.order[..]);
         wide.single
-            .build_from(&wide.pos, Some(&wide.r), law.origin, law.scale)?;
+            .build_through(pos, Some(radii), order, law.origin, law.scale)?;
     }
     Ok(())
 }

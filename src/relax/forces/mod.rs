@@ -377,8 +377,9 @@ impl Row<'_> {
                 let runs_here = || runs.as_ref().expect("runs").as_slice();
                 macro_rules! find {
                     ($fold:literal, $widen:expr, $into:expr) => {
-                        law.candidates::<MONO, $fold>(
+                        law.candidates_through::<MONO, $fold>(
                             e,
+                            |q| q,
                             s,
                             $widen,
                             runs.as_ref().expect("runs").as_slice(),

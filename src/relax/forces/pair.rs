@@ -120,12 +120,14 @@ impl PairLaw {
     /// in order, into `hits`; returns how many. The single-precision
     /// prefilter where `self.slack` allows it (then a few beyond may pass
     /// too), else the exact test. `hits` has room for every candidate and
-    /// eight more.
+    /// eight more. Position `q` of the runs (and of `single`, `me` and the hits) is
+    /// `exact`'s `slot(q)` (the identity in the store's order).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub(super) fn candidates<const MONO: bool, const FOLD: bool>(
+    pub(super) fn candidates_through<const MONO: bool, const FOLD: bool>(
         &self,
         exact: Exact,
+        slot: impl Fn(usize) -> usize,
         single: &Single,
         widen: f64,
         runs: &[(usize, usize)],
@@ -142,7 +144,7 @@ impl PairLaw {
             return unsafe { self.hits_f32::<MONO, FOLD>(single, slack, runs, me, pi, ri, hits) };
         }
         let _ = (single, widen);
-        self.hits_scalar::<MONO, FOLD>(exact, runs, me, pi, ri, hits)
+        self.hits_scalar_through::<MONO, FOLD>(exact, slot, runs, me, pi, ri, hits)
     }
 
     /// [`PairLaw::sum`] (folded or not), four candidates at a time where
@@ -378,15 +380,32 @@ impl PairLaw {
         ri: f64,
         hits: &mut [u32],
     ) -> usize {
+        self.hits_scalar_through::<MONO, FOLD>(exact, |q| q, runs, me, pi, ri, hits)
+    }
+
+    /// [`PairLaw::hits_scalar`] over runs of another order: position `q`
+    /// is `exact`'s `slot(q)` (the hits are positions of the runs).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(super) fn hits_scalar_through<const MONO: bool, const FOLD: bool>(
+        &self,
+        exact: Exact,
+        slot: impl Fn(usize) -> usize,
+        runs: &[(usize, usize)],
+        me: usize,
+        pi: [f64; 3],
+        ri: f64,
+        hits: &mut [u32],
+    ) -> usize {
         let contact_mono = 2.0 * ri * self.inflate;
         let c2_mono = contact_mono * contact_mono;
         let mut n = 0;
         for q in runs.iter().flat_map(|&(lo, hi)| lo..hi) {
-            let d2 = self.d2::<FOLD>(exact, q, pi);
+            let d2 = self.d2::<FOLD>(exact, slot(q), pi);
             let c2 = if MONO {
                 c2_mono
             } else {
-                let c = (ri + exact.r[q] * self.scale) * self.inflate;
+                let c = (ri + exact.r[slot(q)] * self.scale) * self.inflate;
                 c * c
             };
             hits[n] = q as u32;

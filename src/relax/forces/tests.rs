@@ -4,7 +4,9 @@ use super::*;
 /// keeps, in the same order, and perhaps a few just beyond the contact (so
 /// the forces are the same bits with or without it), for folded and plain
 /// separations, one and many radii, candidates right at the contact
-/// distance, and the widest slack a long box gets.
+/// distance, and the widest slack a long box gets; in the store's order and
+/// through another (the levels' kernel: columns built through an order,
+/// the exact test reading the store through it).
 #[test]
 fn prefilter_keeps_what_the_exact_test_keeps() {
     #[cfg(target_arch = "x86_64")]
@@ -33,34 +35,50 @@ fn prefilter_keeps_what_the_exact_test_keeps() {
         // Exactly at the contact distance (mono), and just inside.
         pos[11] = [pi[0] + 2.0 * 1.001, pi[1], pi[2]];
         pos[12] = [pi[0] + (2.0 * 1.001f64).next_down(), pi[1], pi[2]];
-        let particles = Particles {
-            radius: Radii::PerParticle(r.clone()),
-            ..Particles::empty(1, None)
-        };
-        let mut single = Single::default();
-        single.build(&particles, &pos, law.origin, 1.0).unwrap();
         let exact = Exact { pos: &pos, r: &r };
         let mut a = vec![0u32; n + 8];
         let mut c = vec![0u32; n + 8];
-        for runs in [
-            vec![(0, n)],
-            vec![(3, n - 2)],
-            vec![(5, 9), (9, 9), (20, 31), (40, 47)],
-            vec![(0, 0)],
-        ] {
+        let identity: Vec<u32> = (0..n as u32).collect();
+        // A fixed shuffle (a multiplicative step coprime with n).
+        let shuffled: Vec<u32> = (0..n).map(|k| ((k * 89 + 17) % n) as u32).collect();
+        for (order, runs) in [&identity, &shuffled].into_iter().flat_map(|o| {
+            [
+                vec![(0, n)],
+                vec![(3, n - 2)],
+                vec![(5, 9), (9, 9), (20, 31), (40, 47)],
+                vec![(0, 0)],
+            ]
+            .map(|runs| (o, runs))
+        }) {
+            let mut single = Single::default();
+            if std::ptr::eq(order, &identity) {
+                let particles = Particles {
+                    radius: Radii::PerParticle(r.clone()),
+                    ..Particles::empty(1, None)
+                };
+                single.build(&particles, &pos, law.origin, 1.0).unwrap();
+            } else {
+                single
+                    .build_through(&pos, Some(&r), Some(order), law.origin, 1.0)
+                    .unwrap();
+            }
+            let slot = |q: usize| order[q] as usize;
+            let me = order.iter().position(|&i| i == 7).unwrap();
             for (ri, slack) in [(1.0, SLACK), (2.5, SLACK), (1.0, SLACK_MAX)] {
                 macro_rules! same {
                     ($mono:literal, $fold:literal) => {{
-                        let ka = law.hits_scalar::<$mono, $fold>(exact, &runs, 7, pi, ri, &mut a);
+                        let ka = law.hits_scalar_through::<$mono, $fold>(
+                            exact, slot, &runs, me, pi, ri, &mut a,
+                        );
                         // SAFETY: AVX2 checked above; eight spare entries.
                         let kc = unsafe {
-                            law.hits_f32::<$mono, $fold>(&single, slack, &runs, 7, pi, ri, &mut c)
+                            law.hits_f32::<$mono, $fold>(&single, slack, &runs, me, pi, ri, &mut c)
                         };
                         let kept: Vec<u32> = c[..kc]
                             .iter()
                             .copied()
                             .filter(|&q| {
-                                let q = q as usize;
+                                let q = slot(q as usize);
                                 let d2 = law.d2::<$fold>(exact, q, pi);
                                 let rj = if $mono { ri } else { r[q] };
                                 let c = (ri + rj) * law.inflate;
