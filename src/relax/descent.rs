@@ -305,8 +305,8 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
     /// What the progress lines say of the candidate lists: the force passes
     /// that built them on this rank (each rank decides from its own
     /// particles; the lists change no bit), and the rows of cells whose
-    /// lists did not fit (they ran the exact test). The lists on levels of
-    /// cells (wide distributions) are not counted.
+    /// lists did not fit (they ran the exact test). A build of the lists on
+    /// levels of cells (wide distributions) counts as one too.
     fn lists_said(&self) -> String {
         let lists = &self.work.lists;
         match lists.rows_over {

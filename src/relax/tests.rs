@@ -430,6 +430,7 @@ fn wide_candidate_lists_change_no_bit() {
     let s = wide_scene();
     let start = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
     assert!(start.levels() > 1);
+    let built = start.list_builds(); // by the first force pass
     let (mut a, mut b) = (start.clone(), start.without_lists());
     for it in 0..120 {
         a.iteration(&s.plan, &Local);
@@ -445,6 +446,11 @@ fn wide_candidate_lists_change_no_bit() {
         a.passes_with_lists()
     );
     assert_eq!(b.passes_with_lists(), 0);
+    // The builds are counted for the progress lines (a pass in about five
+    // builds them here), and none without lists.
+    let builds = a.list_builds() - built;
+    assert!(builds > 5 && builds < 120 - 40, "{builds} list builds");
+    assert_eq!(b.list_builds(), built);
 }
 
 /// Rows of about 600 spheres (25 rows along x; those of radius 0.001 of

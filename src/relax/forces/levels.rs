@@ -243,6 +243,8 @@ pub(super) fn forces_levels(
         }
         wide.valid = skin > 0.0 && fits;
         wide.scale = law.scale;
+        // Counted with the single grid's builds (for the progress lines).
+        work.lists.builds += (skin > 0.0) as u64;
     }
     Ok(stats)
 }
