@@ -13,9 +13,9 @@
 //! of the build, with their rounding): a pair left out was at least
 //! `(1 + SKIN)` contacts apart, and the two moves together cannot close the
 //! skin of both. The exact sums read the store's centres and radii in
-//! place: no copy in level order is kept (the store's cells, one largest
-//! diameter wide and in id order, keep a fine sphere's neighbours within a
-//! few kilobytes of each other).
+//! place (no copy in level order is kept), for the owned particles in
+//! store order: cell after cell of the single grid, so that consecutive
+//! particles read the same few cells of the store.
 //!
 //! The pair sums run over a particle's list in id order, so a force's bits
 //! depend on the set of touching pairs alone: the same on every rank, for
@@ -34,7 +34,7 @@ use crate::levels::{Index, Levels};
 /// 0.7 overflows [`MAX_PER_SPHERE`].
 const SKIN: f64 = 0.5;
 
-/// Particles per parallel chunk (in level order).
+/// Owned particles per parallel chunk (in store order).
 const CHUNK: usize = 512;
 
 /// The index and lists a pass with levels works on (kept from pass to
