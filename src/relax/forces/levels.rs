@@ -74,7 +74,7 @@ const MAX_PER_SPHERE: f64 = 20.0;
 
 /// Bytes per held sphere the index, the columns and the lists hold (the
 /// lists at [`MAX_PER_SPHERE`]). The kernel reads the store's centres,
-/// radii and ids through the index, so it keeps no copy of them.
+/// radii and ids in place, so it keeps no copy of them.
 pub const BYTES_PER_SPHERE: f64 = crate::levels::Index::BYTES_PER_POINT
     + 16.0 // single-precision columns
     + 4.0 // list length
