@@ -5,11 +5,13 @@
 //! neighbour has been decided.
 //!
 //! Counts are counted once and then kept exact by decrementing the
-//! neighbours of every deleted particle (ghosts included), so a round costs
-//! work in proportion to its candidates and deletions, not to all particles.
+//! neighbours of every deleted particle as it is deleted (a deleted ghost's
+//! owned neighbours after the round), so a round costs work in proportion
+//! to its candidates and deletions, not to all particles.
 //! They are held in 16 bits when no count can exceed that (the usual case:
 //! a count is at most the candidates of 27 cells), else in 32.
 
+use super::neighbourhood::Neighbourhood;
 use super::{load, state, Context};
 use crate::ghost;
 use crate::measure::volume_fixed;
@@ -153,55 +155,70 @@ fn run_with<C: Count>(
             })
             .sum();
         ghost::refresh_halo(plan, ctx.comm, ctx.store, states);
-        let marked_now = |s: u8| s & state::CANDIDATE != 0;
+        let gone =
+            |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
         if ctx.comm.sum_u64(marked) > 0 {
-            // Only marked candidates can go this round, so a candidate's
-            // count when it is visited is its count at the round's start less
-            // its marked neighbours already deleted: the neighbourhood is
-            // gathered from the marked candidates alone. (A later marked
-            // neighbour waits for this one, so every deleted one is earlier.)
+            // Only marked candidates can go this round. A deleted owned one
+            // lowers its owned neighbours' counts itself, before its state
+            // says it is decided (release; the rule's loads acquire): a
+            // marked candidate is decided only after every earlier marked
+            // neighbour, and a later one waits for it, so its count when it
+            // is visited is exactly its count then. Ghosts deleted this round
+            // are subtracted where they are seen (their owner lowers only
+            // its own counts), and from the counts after the round.
             ctx.decide(
                 states,
                 |s| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE,
-                marked_now,
+                |s| alive(s) || gone(s),
                 |i, id, conflicts, s| {
                     let mine = ctx.priority(id);
-                    let mut gone = 0;
+                    let mut ghosts_gone = 0;
                     for (j, idj) in conflicts.iter() {
-                        let sj = load(s, j);
-                        if sj & state::DECIDED == 0 {
+                        let sj = s[j].load(Ordering::Acquire);
+                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
                             if ctx.priority(idj) < mine {
                                 return None;
                             }
-                        } else if sj & state::DELETED != 0 {
-                            gone += 1;
+                        } else if gone(sj) && !owned.contains(&j) {
+                            ghosts_gone += 1;
                         }
                     }
-                    Some(slot(i).get() - gone >= m)
-                },
-            );
-        }
-        // Every candidate deleted this round, owned or ghost, lowers the
-        // counts of its owned neighbours still present.
-        let gone =
-            |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
-        {
-            let snapshot: &[u8] = states;
-            ctx.for_each_cell(0..plan.local_cells(), |nb, c| {
-                ctx.visit_cell(
-                    nb,
-                    c,
-                    |i| gone(snapshot[i]) || alive(snapshot[i]),
-                    |i| gone(snapshot[i]),
-                    |_, _, conflicts| {
+                    let delete = slot(i).get() - ghosts_gone >= m;
+                    if delete {
                         for (j, _) in conflicts.iter() {
-                            if owned.contains(&j) && alive(snapshot[j]) {
+                            if owned.contains(&j) && alive(load(s, j)) {
                                 slot(j).decrement();
                             }
                         }
-                    },
-                )
-            });
+                    }
+                    Some(delete)
+                },
+            );
+        }
+        // Every ghost deleted this round lowers the counts of its owned
+        // neighbours still present (the halo cells only).
+        {
+            let snapshot: &[u8] = states;
+            let owned_cells = plan.owned_cells();
+            let halo = (0..owned_cells.start).chain(owned_cells.end..plan.local_cells());
+            let halo: Vec<usize> = halo.collect();
+            halo.into_par_iter()
+                .with_min_len(64)
+                .for_each_init(Neighbourhood::default, |nb, c| {
+                    ctx.visit_cell(
+                        nb,
+                        c,
+                        |i| gone(snapshot[i]) || alive(snapshot[i]),
+                        |i| gone(snapshot[i]),
+                        |_, _, conflicts| {
+                            for (j, _) in conflicts.iter() {
+                                if owned.contains(&j) && alive(snapshot[j]) {
+                                    slot(j).decrement();
+                                }
+                            }
+                        },
+                    )
+                });
         }
         // One pass: deletions of the round, remaining pairs (each counted
         // by both of its candidates' owners), the next threshold; flags cleared.

@@ -278,7 +278,10 @@ impl<'a> Context<'a> {
                                     if let Some(delete) = rule(i, id, conflicts, shared) {
                                         let bits = state::DECIDED
                                             | if delete { state::DELETED } else { 0 };
-                                        shared[i].fetch_or(bits, Ordering::Relaxed);
+                                        // Release: what the rule wrote before
+                                        // deciding (algorithm 2's counts) is
+                                        // seen by whoever acquires this state.
+                                        shared[i].fetch_or(bits, Ordering::Release);
                                         n += 1;
                                     }
                                 },
