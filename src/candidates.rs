@@ -3,7 +3,9 @@
 //! (about 17 candidates per kept sphere).
 //!
 //! Per candidate it holds only its offset in its cell (three `u16`, see
-//! [`insert::coordinate`]) and, when polydisperse, its radius. The cell is
+//! [`insert::coordinate`]) and, when polydisperse, its radius's 16-bit code
+//! ([`RadiusCode`]: the radius is snapped to the code's table as it is
+//! drawn, so the code is exact). The cell is
 //! implicit in the sorted storage (`cell_start`), and so is the id: the
 //! `k`-th candidate of global cell `g` is `particle_id(g, k)`. Deletion
 //! states and counts live beside it in the algorithms. The survivors are
@@ -14,6 +16,7 @@ use crate::error::{try_filled, Error, Result};
 use crate::insert::{self, particle_id, InsertParams};
 use crate::particles::{CellRows, Particles, Radii};
 use crate::plan::Plan;
+use crate::psd::RadiusCode;
 use rayon::prelude::*;
 
 /// What a failed allocation of the store names.
@@ -26,22 +29,76 @@ pub struct Candidates {
     /// (x, y, z), so the kernels read each contiguously.
     pub offset: [Vec<u16>; 3],
     /// Radii.
-    pub radius: Radii,
+    pub radius: CandidateRadii,
     /// `cell_start[c]..cell_start[c + 1]` are the candidates of local cell `c`.
     pub cell_start: Vec<u32>,
 }
 
-/// Bytes the store holds per candidate (offsets; radius when polydisperse).
+/// Bytes the store holds per candidate (offsets; the radius's code when
+/// polydisperse).
 pub const fn bytes_per_candidate(mono: bool) -> f64 {
-    6.0 + if mono { 0.0 } else { 8.0 }
+    6.0 + if mono { 0.0 } else { 2.0 }
+}
+
+/// The candidates' radii: one for all, or a 16-bit code per candidate into
+/// the table of [`RadiusCode`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum CandidateRadii {
+    Uniform(f64),
+    Coded { code: Vec<u16>, table: RadiusCode },
+}
+
+/// Coded radii, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub struct CodedRadii<'a> {
+    pub code: &'a [u16],
+    pub table: &'a [f64],
+}
+
+impl CodedRadii<'_> {
+    /// Radius of row `i`.
+    #[inline(always)]
+    pub fn get(self, i: usize) -> f64 {
+        self.table[self.code[i] as usize]
+    }
+}
+
+impl CandidateRadii {
+    /// The per-candidate radii (None: one radius).
+    #[inline]
+    pub fn coded(&self) -> Option<CodedRadii<'_>> {
+        match self {
+            CandidateRadii::Uniform(_) => None,
+            CandidateRadii::Coded { code, table } => Some(CodedRadii {
+                code,
+                table: table.values(),
+            }),
+        }
+    }
+
+    /// The radius of every candidate, when they have one.
+    #[inline]
+    pub fn uniform(&self) -> Option<f64> {
+        match self {
+            CandidateRadii::Uniform(r) => Some(*r),
+            CandidateRadii::Coded { .. } => None,
+        }
+    }
 }
 
 impl CellRows for Candidates {
     fn cell_start(&self) -> &[u32] {
         &self.cell_start
     }
-    fn radii(&self) -> &Radii {
-        &self.radius
+    #[inline]
+    fn r(&self, i: usize) -> f64 {
+        match &self.radius {
+            CandidateRadii::Uniform(r) => *r,
+            CandidateRadii::Coded { code, table } => table.value(code[i]),
+        }
+    }
+    fn uniform_radius(&self) -> Option<f64> {
+        self.radius.uniform()
     }
 }
 
@@ -97,9 +154,10 @@ impl Candidates {
         let mut position = try_filled(n, [0.0; 3], WHAT)?;
         let mut id = try_filled(n, 0u64, WHAT)?;
         let mut radius = match &self.radius {
-            Radii::Uniform(r) => Radii::Uniform(*r),
-            Radii::PerParticle(_) => Radii::PerParticle(try_filled(n, 0.0, WHAT)?),
+            CandidateRadii::Uniform(r) => Radii::Uniform(*r),
+            CandidateRadii::Coded { .. } => Radii::PerParticle(try_filled(n, 0.0, WHAT)?),
         };
+        let coded = self.radius.coded();
         // One task per plane, each filling its own slice of the output.
         let pc = plan.grid.plane_cells();
         let planes: Vec<std::ops::Range<usize>> = (0..plan.slots.len())
@@ -129,10 +187,8 @@ impl Candidates {
                     if keep(i) {
                         pos[k] = self.centre(plan, c, i);
                         ids[k] = self.id(plan, c, i);
-                        if let (Some(out), Radii::PerParticle(v)) =
-                            (rad.as_deref_mut(), &self.radius)
-                        {
-                            out[k] = v[i];
+                        if let (Some(out), Some(v)) = (rad.as_deref_mut(), coded) {
+                            out[k] = v.get(i);
                         }
                         k += 1;
                     }
@@ -161,9 +217,17 @@ impl Candidates {
             .map(|(k, s)| (plan.local_of_coords(g.coords_of(&s.0)).unwrap(), k))
             .collect();
         order.sort_unstable();
+        // The table: the spheres' distinct radii.
+        let mut radii: Vec<f64> = spheres.iter().map(|s| s.1).collect();
+        radii.sort_by(f64::total_cmp);
+        radii.dedup();
+        let table = RadiusCode::from_values(radii);
         let mut store = Candidates {
             offset: Default::default(),
-            radius: Radii::PerParticle(Vec::new()),
+            radius: CandidateRadii::Coded {
+                code: Vec::new(),
+                table: table.clone(),
+            },
             cell_start: vec![0; plan.local_cells() + 1],
         };
         let mut row_of = vec![0; spheres.len()];
@@ -177,8 +241,8 @@ impl Candidates {
             for (axis, q) in store.offset.iter_mut().zip(q) {
                 axis.push(q);
             }
-            if let Radii::PerParticle(v) = &mut store.radius {
-                v.push(spheres[k].1);
+            if let CandidateRadii::Coded { code, .. } = &mut store.radius {
+                code.push(table.encode(spheres[k].1));
             }
             store.cell_start[c + 1] += 1;
         }
@@ -196,14 +260,20 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
     let grid = &plan.grid;
     let lambda = params.mean_per_cell(grid);
     let mono = params.sizes.is_mono();
+    // Both passes snap the radii, so the wall test keeps the same draws.
+    let table = RadiusCode::of(params.sizes);
     let pc = grid.plane_cells();
     let slots = plan.slots.len();
+    let draw = |c: usize, emit: &mut dyn FnMut(insert::Draw)| {
+        let at = plan.coords_of_local(c);
+        insert::draw_cell(grid, params, table.as_ref(), lambda, at, emit)
+    };
     let counts: Vec<u32> = (0..slots * pc)
         .into_par_iter()
         .with_min_len(256)
         .map(|c| {
             let mut n = 0u32;
-            insert::draw_cell(grid, params, lambda, plan.coords_of_local(c), |_| n += 1);
+            draw(c, &mut |_| n += 1);
             n
         })
         .collect();
@@ -231,10 +301,10 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         try_filled(n, 0u16, WHAT)?,
         try_filled(n, 0u16, WHAT)?,
     ];
-    let mut radii = if mono {
+    let mut codes = if mono {
         Vec::new()
     } else {
-        try_filled(n, 0.0, WHAT)?
+        try_filled(n, 0u16, WHAT)?
     };
     // Fill plane by plane, each plane's rows a disjoint slice of each array.
     let lens: Vec<usize> = (0..slots)
@@ -246,7 +316,7 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         .zip(split_rows(oy, &lens))
         .zip(split_rows(oz, &lens))
         .zip(
-            split_rows(&mut radii, if mono { &[] } else { &lens })
+            split_rows(&mut codes, if mono { &[] } else { &lens })
                 .into_iter()
                 .chain(std::iter::repeat_with(|| &mut [][..])),
         );
@@ -257,12 +327,12 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         .for_each(|(s, (((x, y), z), r))| {
             let mut w = 0;
             for c in s * pc..(s + 1) * pc {
-                insert::draw_cell(grid, params, lambda, plan.coords_of_local(c), |d| {
+                draw(c, &mut |d| {
                     x[w] = d.offset[0];
                     y[w] = d.offset[1];
                     z[w] = d.offset[2];
                     if !mono {
-                        r[w] = d.r;
+                        r[w] = d.code;
                     }
                     w += 1;
                 });
@@ -270,10 +340,9 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         });
     Ok(Candidates {
         offset,
-        radius: if mono {
-            Radii::Uniform(params.sizes.r_max())
-        } else {
-            Radii::PerParticle(radii)
+        radius: match table {
+            None => CandidateRadii::Uniform(params.sizes.r_max()),
+            Some(table) => CandidateRadii::Coded { code: codes, table },
         },
         cell_start,
     })
@@ -296,8 +365,9 @@ mod tests {
     use crate::grid::CellGrid;
     use crate::psd::SizeDistribution;
 
-    /// The compact store holds exactly the candidates of the full store:
-    /// same centres (bits), radii and ids, on one rank and split over three.
+    /// The compact store holds exactly the candidates of the full store
+    /// drawn with the same radius code: same centres (bits), radii and ids,
+    /// on one rank and split over three.
     #[test]
     fn compact_store_matches_the_full_draw() {
         for (periodic, psd) in [(true, "uniform:0.5,1"), (false, "uniform:0.5,1")] {
@@ -311,7 +381,7 @@ mod tests {
             for ranks in [1, 3] {
                 for rank in 0..ranks {
                     let plan = Plan::new(grid.clone(), rank, ranks).unwrap();
-                    let full = insert::insert(&plan, &params);
+                    let full = insert::insert_snapped(&plan, &params);
                     let compact = insert(&plan, &params).unwrap();
                     assert_eq!(compact.cell_start, full.cell_start);
                     let back = compact.survivors(&plan, |_| true).unwrap();

@@ -13,7 +13,7 @@ use crate::grid::CellGrid;
 use crate::measure;
 use crate::particles::{CellBatch, Particles};
 use crate::plan::Plan;
-use crate::psd::SizeDistribution;
+use crate::psd::{RadiusCode, SizeDistribution};
 use crate::rng::{salt, CellStream};
 use rayon::prelude::*;
 
@@ -100,6 +100,8 @@ pub fn coordinate(lo: f64, h: f64, q: u16) -> f64 {
 pub struct Draw {
     pub k: u64,
     pub r: f64,
+    /// The radius's code when drawn with one ([`draw_cell`]), else 0.
+    pub code: u16,
     pub offset: [u16; 3],
     pub centre: [f64; 3],
 }
@@ -109,24 +111,28 @@ pub struct Draw {
 /// radius (polydisperse only), then one 64-bit word for its three offsets.
 /// A candidate that would cross a wall is dropped; the kept ones are
 /// numbered 0, 1, ... in draw order, which makes their ids implicit in the
-/// store (`particle_id(cell, k)`).
+/// store (`particle_id(cell, k)`). With a radius code each radius is
+/// snapped to its code's radius before the centre is drawn.
 pub fn draw_cell(
     grid: &CellGrid,
     params: &InsertParams,
+    code: Option<&RadiusCode>,
     lambda: f64,
     c: [usize; 3],
     emit: impl FnMut(Draw),
 ) {
-    draw_cell_in_round(grid, params, lambda, c, 0, 0, emit);
+    draw_cell_in_round(grid, params, code, lambda, c, 0, 0, emit);
 }
 
 /// [`draw_cell`] for insertion round `round` of a cell that holds `first`
 /// particles from the earlier rounds: the stream is the cell's for the
 /// round (`salt::insert_round`), and the kept draws are numbered from
 /// `first` on (at most [`MAX_PER_CELL`] in all).
+#[allow(clippy::too_many_arguments)]
 fn draw_cell_in_round(
     grid: &CellGrid,
     params: &InsertParams,
+    code: Option<&RadiusCode>,
     lambda: f64,
     c: [usize; 3],
     round: u32,
@@ -141,7 +147,14 @@ fn draw_cell_in_round(
     let lo = grid.cell_lo(c);
     let mut kept = first;
     for _ in 0..count {
-        let r = params.sizes.sample(&mut stream);
+        let drawn = params.sizes.sample(&mut stream);
+        let (r, k) = match code {
+            Some(code) => {
+                let k = code.encode(drawn);
+                (code.value(k), k)
+            }
+            None => (drawn, 0),
+        };
         let bits = stream.next_u64();
         let offset = [
             (bits >> 48) as u16,
@@ -153,6 +166,7 @@ fn draw_cell_in_round(
             emit(Draw {
                 k: kept,
                 r,
+                code: k,
                 offset,
                 centre,
             });
@@ -164,7 +178,15 @@ fn draw_cell_in_round(
 /// Draws the candidates of every local cell (owned and halo) into the full
 /// particle store (f64 centres and ids): the start of relaxation.
 pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
-    insert_round(plan, params, 0, None)
+    insert_round(plan, params, None, 0, None)
+}
+
+/// [`insert`] with the radii snapped to the distribution's code, as the
+/// candidate store draws them (tests).
+#[cfg(test)]
+pub(crate) fn insert_snapped(plan: &Plan, params: &InsertParams) -> Particles {
+    let code = RadiusCode::of(params.sizes);
+    insert_round(plan, params, code.as_ref(), 0, None)
 }
 
 /// Insertion round `round` over every local cell: each cell keeps the
@@ -173,6 +195,7 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Particles {
 fn insert_round(
     plan: &Plan,
     params: &InsertParams,
+    code: Option<&RadiusCode>,
     round: u32,
     previous: Option<&Particles>,
 ) -> Particles {
@@ -196,14 +219,23 @@ fn insert_round(
                     kept += 1;
                 }
             }
-            draw_cell_in_round(grid, params, lambda, cc, round, u64::from(kept), |d| {
-                batch.position.push(d.centre);
-                if uniform.is_none() {
-                    batch.radius.push(d.r);
-                }
-                batch.id.push(particle_id(key, d.k));
-                kept += 1;
-            });
+            draw_cell_in_round(
+                grid,
+                params,
+                code,
+                lambda,
+                cc,
+                round,
+                u64::from(kept),
+                |d| {
+                    batch.position.push(d.centre);
+                    if uniform.is_none() {
+                        batch.radius.push(d.r);
+                    }
+                    batch.id.push(particle_id(key, d.k));
+                    kept += 1;
+                },
+            );
             batch.counts.push(kept);
         }
         batch
@@ -264,7 +296,7 @@ pub fn insert_at_least(
             ..params.clone()
         };
         round += 1;
-        particles = insert_round(plan, &more, round, Some(&particles));
+        particles = insert_round(plan, &more, None, round, Some(&particles));
     }
 }
 
@@ -309,7 +341,8 @@ mod tests {
             sizes: &sizes,
             insertion_fraction: 0.7,
         };
-        let round = |plan: &Plan| insert_round(plan, &params, 2, Some(&insert(plan, &params)));
+        let round =
+            |plan: &Plan| insert_round(plan, &params, None, 2, Some(&insert(plan, &params)));
         let plan = Plan::new(grid.clone(), 0, 1).unwrap();
         let (first, alone) = (insert(&plan, &params), round(&plan));
         assert!(alone.len() > first.len() + first.len() / 2);

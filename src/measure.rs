@@ -3,7 +3,7 @@
 //! particles, each pair counted once, by the owner of its smaller id.
 
 use crate::comm::Comm;
-use crate::particles::{CellRows, Particles, Radii};
+use crate::particles::{CellRows, Particles};
 use crate::plan::Plan;
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -29,15 +29,15 @@ pub fn local_volume(
     alive: impl Fn(usize) -> bool + Sync,
     box_volume: f64,
 ) -> u128 {
-    match particles.radii() {
-        Radii::Uniform(r) => {
+    match particles.uniform_radius() {
+        Some(r) => {
             range.into_par_iter().filter(|&i| alive(i)).count() as u128
-                * volume_fixed(*r, box_volume)
+                * volume_fixed(r, box_volume)
         }
-        Radii::PerParticle(v) => range
+        None => range
             .into_par_iter()
             .filter(|&i| alive(i))
-            .map(|i| volume_fixed(v[i], box_volume))
+            .map(|i| volume_fixed(particles.r(i), box_volume))
             .sum(),
     }
 }

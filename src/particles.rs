@@ -8,11 +8,13 @@ use crate::plan::Plan;
 /// A store sorted by local cell: the rows of each cell are one range.
 /// Implemented by the full particle store and the compact candidate store,
 /// so that ghost exchange and measurement are written once for both.
-pub trait CellRows {
+pub trait CellRows: Sync {
     /// `cell_start()[c]..cell_start()[c + 1]` are the rows of local cell `c`.
     fn cell_start(&self) -> &[u32];
-    /// The radii of the rows.
-    fn radii(&self) -> &Radii;
+    /// Radius of row `i`.
+    fn r(&self, i: usize) -> f64;
+    /// The radius of every row, when they have one.
+    fn uniform_radius(&self) -> Option<f64>;
 
     /// The rows of local cell `c`.
     #[inline]
@@ -29,22 +31,24 @@ pub trait CellRows {
     fn owned(&self, plan: &Plan) -> std::ops::Range<usize> {
         self.cells(plan.owned_cells())
     }
-    /// Radius of row `i`.
-    #[inline]
-    fn r(&self, i: usize) -> f64 {
-        match self.radii() {
-            Radii::Uniform(r) => *r,
-            Radii::PerParticle(v) => v[i],
-        }
-    }
 }
 
 impl CellRows for Particles {
     fn cell_start(&self) -> &[u32] {
         &self.cell_start
     }
-    fn radii(&self) -> &Radii {
-        &self.radius
+    #[inline]
+    fn r(&self, i: usize) -> f64 {
+        match &self.radius {
+            Radii::Uniform(r) => *r,
+            Radii::PerParticle(v) => v[i],
+        }
+    }
+    fn uniform_radius(&self) -> Option<f64> {
+        match &self.radius {
+            Radii::Uniform(r) => Some(*r),
+            Radii::PerParticle(_) => None,
+        }
     }
 }
 

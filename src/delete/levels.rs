@@ -27,7 +27,7 @@ use crate::candidates::Candidates;
 use crate::comm::Comm;
 use crate::insert::{particle_id, OFFSET_BITS};
 use crate::levels::{Index, Levels};
-use crate::particles::{CellRows, Radii};
+use crate::particles::CellRows;
 use crate::plan::Plan;
 use rayon::prelude::*;
 
@@ -60,10 +60,10 @@ pub struct LevelSearch {
 /// The levels the deletion of `store` would use (global counts: the same on
 /// every rank). Collective.
 pub fn choose(plan: &Plan, comm: &dyn Comm, store: &Candidates) -> Levels {
-    match &store.radius {
-        Radii::Uniform(r) => Levels::single(*r),
-        Radii::PerParticle(radii) => {
-            let owned = radii[store.owned(plan)].iter().copied();
+    match store.radius.coded() {
+        None => Levels::single(store.radius.uniform().expect("one radius")),
+        Some(radii) => {
+            let owned = store.owned(plan).map(|i| radii.get(i));
             Levels::for_radii(comm, plan.grid.volume(), owned, None)
         }
     }
@@ -88,7 +88,7 @@ impl LevelSearch {
 
     /// The search with the given levels (more than one).
     pub fn with_levels(plan: &Plan, store: &Candidates, levels: Levels) -> crate::Result<Self> {
-        let Radii::PerParticle(radii) = &store.radius else {
+        let Some(radii) = store.radius.coded() else {
             unreachable!("levels need per-particle radii");
         };
         let g = &plan.grid;
@@ -114,7 +114,7 @@ impl LevelSearch {
                 1.0
             };
             let grids = (0..levels.len()).map(|l| levels.grid(l, g, f)).collect();
-            index.build(&levels, grids, &pos, |i| radii[i])?;
+            index.build(&levels, grids, &pos, |i| radii.get(i))?;
         }
         // Cell of each row, for the copies in level order.
         let mut cell_of = crate::error::try_filled(n, 0u32, what)?;
@@ -137,7 +137,7 @@ impl LevelSearch {
                 let c = cell_of[i] as usize;
                 let l = lattice(plan, store, c, i);
                 (*x0, *x1, *x2) = (l[0] as i32, l[1] as i32, l[2] as i32);
-                *r = radii[i];
+                *r = radii.get(i);
                 *id = store.id(plan, c, i);
             });
         let mut period = [0.0; 3];
@@ -181,12 +181,12 @@ impl LevelSearch {
         include: impl Fn(usize) -> bool,
     ) -> Conflicts<'a> {
         let (plan, store, reach) = (ctx.plan, ctx.store, &ctx.reach);
-        let Radii::PerParticle(radii) = &store.radius else {
+        let Some(radii) = store.radius.coded() else {
             unreachable!("levels need per-particle radii");
         };
         let xi = lattice(plan, store, c, i);
         let p = store.centre(plan, c, i);
-        let ri = radii[i];
+        let ri = radii.get(i);
         let t = reach.threshold;
         let step = reach.step;
         let (runs, hits) = nb.level_scratch();
@@ -344,9 +344,7 @@ mod tests {
             for (rank, ranks) in [(0, 1), (1, 3), (2, 3)] {
                 let plan = Plan::new(grid.clone(), rank, ranks).unwrap();
                 let store = crate::candidates::insert(&plan, &params).unwrap();
-                let Radii::PerParticle(radii) = &store.radius else {
-                    unreachable!()
-                };
+                let radii: Vec<f64> = (0..store.len()).map(|i| store.r(i)).collect();
                 let r_max = radii.iter().copied().fold(0.0, f64::max);
                 let r_min = radii.iter().copied().fold(f64::INFINITY, f64::min);
                 let counts = crate::levels::class_counts(r_max, r_min, radii.iter().copied());

@@ -8,9 +8,8 @@
 //! pair (i, j) gives the same bits from either side, in any cell frame, on
 //! any rank. The test itself is branch-free over the gathered arrays.
 
-use crate::candidates::Candidates;
+use crate::candidates::{CandidateRadii, Candidates};
 use crate::insert::{particle_id, OFFSET_BITS};
-use crate::particles::Radii;
 use crate::plan::Plan;
 
 /// One lattice unit in cell edges.
@@ -183,10 +182,7 @@ impl Neighbourhood {
         let (na, la) = axis_neighbours(plan, a, cc[a]);
         let (nb, lb) = axis_neighbours(plan, b, cc[b]);
         let runs = Runs::along(plan, d, cc[d]);
-        let per_particle = match &store.radius {
-            Radii::PerParticle(v) => Some(v.as_slice()),
-            Radii::Uniform(_) => None,
-        };
+        let per_particle = store.radius.coded();
         let mut n = 0;
         self.centre = 0..0;
         for &(xa, oa) in &na[..la] {
@@ -229,7 +225,7 @@ impl Neighbourhood {
                     }
                     if let Some(v) = per_particle {
                         for e in start..n {
-                            self.r[e] = v[self.row[e] as usize];
+                            self.r[e] = v.get(self.row[e] as usize);
                         }
                     }
                     if let (0, 0, Some(k)) = (oa, ob, run.centre) {
@@ -279,13 +275,13 @@ impl Neighbourhood {
 
     /// The candidates that overlap entry `e` by more than the threshold.
     #[inline]
-    pub fn conflicts(&mut self, e: usize, reach: &Reach, radius: &Radii) -> Conflicts<'_> {
+    pub fn conflicts(&mut self, e: usize, reach: &Reach, radius: &CandidateRadii) -> Conflicts<'_> {
         let n = match radius {
-            Radii::Uniform(r) => {
+            CandidateRadii::Uniform(r) => {
                 let lim = (2.0 - reach.threshold) * r;
                 self.scan(e, reach.step, |_, _| lim * lim)
             }
-            Radii::PerParticle(_) => {
+            CandidateRadii::Coded { .. } => {
                 let t = reach.threshold;
                 let ri = self.r[e];
                 let r = std::mem::take(&mut self.r);

@@ -60,7 +60,7 @@ fn deletion_memory_is_the_runs_check_figure() {
     assert_eq!(sizing.neighbours, 2);
 }
 
-/// A size distribution adds its radius column (8 bytes per candidate held,
+/// A size distribution adds its radius codes (2 bytes per candidate held,
 /// the base aside).
 #[test]
 fn polydisperse_memory_adds_the_radius() {
@@ -73,7 +73,7 @@ fn polydisperse_memory_adds_the_radius() {
             / (s.total * run::held_share(&s.grid, 2))
     };
     assert!(
-        (per(&p) - per(&m) - 8.0).abs() < 1e-9,
+        (per(&p) - per(&m) - 2.0).abs() < 1e-9,
         "{} {}",
         per(&p),
         per(&m)

@@ -7,11 +7,13 @@
 //! [`table`] reads sieve curves (`table:FILE.csv`); [`passing`] computes the
 //! d10/d50/d90 by mass of the radii a run wrote.
 
+pub mod code;
 pub mod passing;
 pub mod table;
 
 use crate::error::{Error, Result};
 use crate::rng::CellStream;
+pub use code::{RadiusCode, Sampler};
 use std::f64::consts::PI;
 use std::path::Path;
 pub use table::{Basis, Table};
