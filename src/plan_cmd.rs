@@ -137,10 +137,17 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         sizes: &scene.sizes,
         insertion_fraction: fraction,
     };
-    let per_item = match relax_spheres {
-        Some(_) => crate::relax::bytes_per_sphere_of(&scene.sizes),
-        None => run::deletion_bytes_per_candidate_of(scene),
+    // A deletion whose level search does not fit runs on the single grid.
+    let choices = match relax_spheres {
+        Some(_) => vec![crate::relax::bytes_per_sphere_of(&scene.sizes)],
+        None => run::deletion_bytes_choices(scene),
     };
+    let per_item = *choices
+        .iter()
+        .find(|&&b| {
+            run::insert_size(&grid, &params, b, ranks).is_ok_and(|s| check(&s.memory).is_ok())
+        })
+        .unwrap_or(choices.last().expect("a figure"));
     let relax_check = relax_spheres.map(|expected| {
         let target = scene.target_fraction.expect("relaxation has a target");
         run::relax_need(scene, expected * fraction / target, ranks)

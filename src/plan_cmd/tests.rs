@@ -175,3 +175,23 @@ fn notes_the_switch_to_relaxation() {
     let text = size(&named, &options(1), None).unwrap().text();
     assert!(!text.contains("--algorithm relax"), "{text}");
 }
+
+/// A wide distribution whose level search does not fit the memory is
+/// planned on the single grid (the same conflicts, no index), and refused
+/// only when that does not fit either.
+#[test]
+fn a_level_search_that_does_not_fit_falls_back_to_the_single_grid() {
+    let wide = scene("box = [6.0, 6.0, 6.0]\npsd = \"lognormal:0.05,0.6\"\nalgorithm = \"1\"\n");
+    let levels = run::deletion_bytes_per_candidate_of(&wide);
+    let single = run::deletion_bytes_per_candidate(false, false);
+    assert!(levels > single + 10.0, "{levels} {single}");
+    let roomy = size(&wide, &options(1), None).unwrap();
+    let per = |s: &Sizing| s.memory.per_item;
+    assert_eq!(per(&roomy), levels);
+    // Memory for the single grid but not for the index.
+    let need = |bytes: f64| roomy.memory.held * bytes + run::BASE_BYTES_PER_RANK;
+    let between = (need(single) + need(levels)) / 2.0 / 0.9;
+    let tight = size(&wide, &options(1), Some(between)).unwrap();
+    assert_eq!(per(&tight), single);
+    assert!(size(&wide, &options(1), Some(0.5 * need(single))).is_err());
+}

@@ -6,7 +6,7 @@
 //! packing is written.
 
 use super::{checkpointing, remove_checkpoints, Progress, Summary};
-use super::{deletion_bytes_per_candidate_of, finish, plan_and_insert, reduce_to_target};
+use super::{deletion_bytes_choices, finish, plan_and_insert, reduce_to_target};
 use crate::candidates::{self, Candidates};
 use crate::checkpoint::{Checkpointing, Due};
 use crate::comm::Comm;
@@ -49,7 +49,7 @@ fn insert(
         progress,
         2.0 * scene.sizes.r_max(),
         scene.insertion_fraction,
-        deletion_bytes_per_candidate_of(scene),
+        &deletion_bytes_choices(scene),
         trace,
         candidates::insert,
     )
@@ -201,7 +201,22 @@ impl Deletion<'_> {
     ) -> Result<()> {
         let (scene, plan, store, comm, progress) =
             (self.scene, self.plan, self.store, self.comm, self.progress);
-        let ctx = Context::new(plan, store, comm, scene.overlap_threshold, scene.seed)?;
+        // The level search's index where it fits beside the store; else
+        // the single grid, which finds the same conflicts more slowly.
+        let levels_fit = super::size::extra_fits(
+            store.len() as f64 * crate::delete::levels::BYTES_PER_CANDIDATE,
+            comm,
+        );
+        let ctx = if levels_fit {
+            Context::new(plan, store, comm, scene.overlap_threshold, scene.seed)?
+        } else {
+            Context::single(plan, store, comm, scene.overlap_threshold, scene.seed)
+        };
+        if !levels_fit && crate::delete::levels::choose(plan, comm, store).len() > 1 {
+            progress.say(|| {
+                "delete: conflict search on the single grid (the level search's index does not fit in memory)".to_string()
+            });
+        }
         if let Some(search) = ctx.level_search() {
             let n = search.levels().len();
             progress.say(|| format!("delete: conflict search on {n} levels of cells"));

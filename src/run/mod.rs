@@ -150,7 +150,7 @@ fn plan_and_insert<S: CellRows>(
     progress: &Progress,
     cell_diameter: f64,
     insertion_fraction: f64,
-    bytes_per_candidate: f64,
+    bytes_per_candidate: &[f64],
     trace: &mut RunTrace,
     draw: impl FnOnce(&Plan, &InsertParams) -> Result<S>,
 ) -> Result<(Plan, S, u64)> {

@@ -37,7 +37,7 @@ pub(super) fn run_relaxation(
         progress,
         cell_diameter,
         fraction,
-        relax::bytes_per_sphere_of(&scene.sizes),
+        &[relax::bytes_per_sphere_of(&scene.sizes)],
         &mut trace,
         |plan, params| {
             relax_insert(scene, target, plan, params, comm, |line| {

@@ -44,6 +44,27 @@ pub fn deletion_bytes_per_candidate_of(scene: &Scene) -> f64 {
     deletion_bytes_per_candidate(scene.sizes.is_mono(), levels)
 }
 
+/// The bytes per candidate a deletion is checked against, best first: with
+/// the level search when the scene would use one, then on the single grid
+/// (the same conflicts, more time, no index).
+pub fn deletion_bytes_choices(scene: &Scene) -> Vec<f64> {
+    let single = deletion_bytes_per_candidate(scene.sizes.is_mono(), false);
+    let planned = deletion_bytes_per_candidate_of(scene);
+    if planned > single {
+        vec![planned, single]
+    } else {
+        vec![single]
+    }
+}
+
+/// Whether `extra` more bytes on every rank fit the memory available now
+/// (the check's 90 %). Collective: every rank takes the same decision.
+pub fn extra_fits(extra: f64, comm: &dyn Comm) -> bool {
+    let need = comm.max_f64(extra);
+    let avail = available_per_rank(comm);
+    !avail.is_finite() || need <= 0.9 * avail
+}
+
 /// Whether the deletion of about `candidates` of `sizes` in a box of
 /// `volume` searches for conflicts on levels of cells: the levels
 /// [`crate::levels::Levels::choose`] picks for the expected counts of each
@@ -204,13 +225,22 @@ pub fn insert_size(
 
 /// Refuses scenes whose candidates would not fit in memory or in the id
 /// layout, before anything is allocated.
+/// Checks the first of `bytes_per_candidate` (best first) that fits, and
+/// refuses with the last when none does.
 pub(super) fn check_size(
     grid: &CellGrid,
     params: &InsertParams,
-    bytes_per_candidate: f64,
+    bytes_per_candidate: &[f64],
     comm: &dyn Comm,
 ) -> Result<()> {
-    let size = insert_size(grid, params, bytes_per_candidate, comm.size())?;
+    let (last, better) = bytes_per_candidate.split_last().expect("a figure");
+    for &bytes in better {
+        let size = insert_size(grid, params, bytes, comm.size())?;
+        if check_memory(&size.memory, comm).is_ok() {
+            return Ok(());
+        }
+    }
+    let size = insert_size(grid, params, *last, comm.size())?;
     check_memory(&size.memory, comm)
 }
 
