@@ -4,7 +4,7 @@
 //!
 //! Per candidate it holds only its offset in its cell (three `u16`, see
 //! [`insert::coordinate`]) and, when polydisperse, its radius's 16-bit code
-//! ([`RadiusCode`]: the radius is snapped to the code's table as it is
+//! ([`RadiusCode`]: the radius is snapped to a coded radius as it is
 //! drawn, so the code is exact). The cell is
 //! implicit in the sorted storage (`cell_start`), and so is the id: the
 //! `k`-th candidate of global cell `g` is `particle_id(g, k)`. Deletion
@@ -40,8 +40,8 @@ pub const fn bytes_per_candidate(mono: bool) -> f64 {
     6.0 + if mono { 0.0 } else { 2.0 }
 }
 
-/// The candidates' radii: one for all, or a 16-bit code per candidate into
-/// the table of [`RadiusCode`].
+/// The candidates' radii: one for all, or a 16-bit [`RadiusCode`] per
+/// candidate.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CandidateRadii {
     Uniform(f64),
@@ -52,14 +52,14 @@ pub enum CandidateRadii {
 #[derive(Debug, Clone, Copy)]
 pub struct CodedRadii<'a> {
     pub code: &'a [u16],
-    pub table: &'a [f64],
+    pub table: &'a RadiusCode,
 }
 
 impl CodedRadii<'_> {
     /// Radius of row `i`.
     #[inline(always)]
     pub fn get(self, i: usize) -> f64 {
-        self.table[self.code[i] as usize]
+        self.table.value(self.code[i])
     }
 }
 
@@ -69,10 +69,7 @@ impl CandidateRadii {
     pub fn coded(&self) -> Option<CodedRadii<'_>> {
         match self {
             CandidateRadii::Uniform(_) => None,
-            CandidateRadii::Coded { code, table } => Some(CodedRadii {
-                code,
-                table: table.values(),
-            }),
+            CandidateRadii::Coded { code, table } => Some(CodedRadii { code, table }),
         }
     }
 

@@ -13,7 +13,7 @@ pub mod table;
 
 use crate::error::{Error, Result};
 use crate::rng::CellStream;
-pub use code::{RadiusCode, Sampler};
+pub use code::RadiusCode;
 use std::f64::consts::PI;
 use std::path::Path;
 pub use table::{Basis, Table};

@@ -43,9 +43,9 @@ fn dataset_hash(f: &PackingFile) -> u64 {
 /// lognormal scene's hash moved from glibc's 0x2587_4274_40f0_192a to the
 /// value 0x77c8_6ac2_731a_abd8; the mono scenes draw no radii and kept
 /// theirs. Pinned again when the candidate store took 16-bit radius codes
-/// (`psd::RadiusCode`: every drawn radius snapped to a geometric table of
-/// 65 536, at most 3.7e-5 of itself here): the same 721 spheres are kept,
-/// their radii moved, and the hash with them.
+/// (`psd::RadiusCode`: every drawn radius snapped to an even grid of
+/// 65 536 radii, here at most 1.1e-5 away): the same 721 spheres are
+/// kept, their radii moved, and the hash with them.
 const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
     (
         "walls, mono, algorithm 2",
@@ -76,7 +76,7 @@ const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
             "--seed",
             "12",
         ],
-        0xcfab_10cf_b4e4_5a69,
+        0xbf3c_d895_855b_63f6,
         721,
     ),
     (
