@@ -203,10 +203,12 @@ impl Deletion<'_> {
             (self.scene, self.plan, self.store, self.comm, self.progress);
         // The level search's index where it fits beside the store; else
         // the single grid, which finds the same conflicts more slowly.
-        let levels_fit = super::size::extra_fits(
-            store.len() as f64 * crate::delete::levels::BYTES_PER_CANDIDATE,
-            comm,
-        );
+        // (One radius never searches on levels: nothing to check.)
+        let levels_fit = store.radius.uniform().is_some()
+            || super::size::extra_fits(
+                store.len() as f64 * crate::delete::levels::BYTES_PER_CANDIDATE,
+                comm,
+            );
         let ctx = if levels_fit {
             Context::new(plan, store, comm, scene.overlap_threshold, scene.seed)?
         } else {

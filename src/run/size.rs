@@ -224,9 +224,9 @@ pub fn insert_size(
 }
 
 /// Refuses scenes whose candidates would not fit in memory or in the id
-/// layout, before anything is allocated.
-/// Checks the first of `bytes_per_candidate` (best first) that fits, and
-/// refuses with the last when none does.
+/// layout, before anything is allocated: the first of
+/// `bytes_per_candidate` (best first) that fits passes, and the last is
+/// the one refused when none does.
 pub(super) fn check_size(
     grid: &CellGrid,
     params: &InsertParams,
