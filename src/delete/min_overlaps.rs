@@ -8,16 +8,27 @@
 //! neighbours of every deleted particle as it is deleted (a deleted ghost's
 //! owned neighbours after the round), so a round costs work in proportion
 //! to its candidates and deletions, not to all particles.
+//!
+//! A round whose threshold is the largest count left (every round but a
+//! first one started lower by `min_overlaps`: a round at m leaves every
+//! count below m) marks only candidates whose count is exactly m, and a
+//! marked candidate is then deleted if and only if no earlier marked
+//! neighbour is: the round deletes the priority-greedy independent set of
+//! the marked candidates. That is decided from states alone, so a candidate
+//! is kept as soon as one earlier marked neighbour is deleted (without
+//! waiting for the others), and a deleted one decides its later marked
+//! neighbours on this rank (kept) without their own search: 1.6 searches
+//! per deletion instead of 3.3 on the 1.19e6-candidate scene of the README.
 //! They are held in 16 bits when no count can exceed that (the usual case:
 //! a count is at most the candidates of 27 cells), else in 32.
 
-use super::neighbourhood::Neighbourhood;
+use super::neighbourhood::{Conflicts, Neighbourhood};
 use super::{load, state, Context};
 use crate::ghost;
 use crate::measure::volume_fixed;
 use crate::particles::CellRows;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU16, AtomicU32, AtomicU8, Ordering};
 
 /// The figures of one round, for the trace.
 #[derive(Debug, Clone, Copy)]
@@ -143,7 +154,8 @@ fn run_with<C: Count>(
             .unwrap_or(0);
         ctx.comm.max_u64(local as u64) as u32
     };
-    let mut m = start.unwrap_or(u32::MAX).min(top_count(states));
+    let mut top = top_count(states);
+    let mut m = start.unwrap_or(u32::MAX).min(top);
     while m >= 1 {
         let marked: u64 = states[owned.clone()]
             .par_iter_mut()
@@ -157,43 +169,75 @@ fn run_with<C: Count>(
         ghost::refresh_halo(plan, ctx.comm, ctx.store, states);
         let gone =
             |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
-        if ctx.comm.sum_u64(marked) > 0 {
-            // Only marked candidates can go this round. A deleted owned one
-            // lowers its owned neighbours' counts itself, before its state
-            // says it is decided (release; the rule's loads acquire): a
-            // marked candidate is decided only after every earlier marked
-            // neighbour, and a later one waits for it, so its count when it
-            // is visited is exactly its count then. Ghosts deleted this round
-            // are subtracted where they are seen (their owner lowers only
-            // its own counts), and from the counts after the round.
-            ctx.decide(
-                states,
-                |s| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE,
-                |s| alive(s) || gone(s),
-                |i, id, conflicts, s| {
-                    let mine = ctx.priority(id);
-                    let mut ghosts_gone = 0;
-                    for (j, idj) in conflicts.iter() {
-                        let sj = s[j].load(Ordering::Acquire);
-                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
-                            if ctx.priority(idj) < mine {
-                                return None;
-                            }
-                        } else if gone(sj) && !owned.contains(&j) {
-                            ghosts_gone += 1;
+        let pending = |s: u8| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE;
+        let include = |s: u8| alive(s) || gone(s);
+        // Only marked candidates can go this round; a deleted owned one
+        // lowers its owned neighbours' counts itself, ghosts' owners only
+        // their own (the rest after the round).
+        let decrement = |conflicts: &Conflicts, s: &[AtomicU8]| {
+            for (j, _) in conflicts.iter() {
+                if owned.contains(&j) && alive(load(s, j)) {
+                    slot(j).decrement();
+                }
+            }
+        };
+        let any_marked = ctx.comm.sum_u64(marked) > 0;
+        if any_marked && m == top {
+            // Every marked count is m: deleted if and only if no earlier
+            // marked neighbour is (see the module's doc). Counts are not
+            // read, so their decrements need no ordering.
+            ctx.decide(states, pending, include, |_, id, conflicts, s| {
+                let mine = ctx.priority(id);
+                let mut waits = false;
+                for (j, idj) in conflicts.iter() {
+                    let sj = load(s, j);
+                    if sj & state::CANDIDATE != 0 && ctx.priority(idj) < mine {
+                        if sj & state::DELETED != 0 {
+                            return Some(false);
                         }
+                        waits |= sj & state::DECIDED == 0;
                     }
-                    let delete = slot(i).get() - ghosts_gone >= m;
-                    if delete {
-                        for (j, _) in conflicts.iter() {
-                            if owned.contains(&j) && alive(load(s, j)) {
-                                slot(j).decrement();
-                            }
+                }
+                if waits {
+                    return None;
+                }
+                decrement(&conflicts, s);
+                // Its later marked neighbours held here are kept: decided now.
+                for (j, idj) in conflicts.iter() {
+                    let open =
+                        |sj: u8| sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE;
+                    if owned.contains(&j) && open(load(s, j)) && ctx.priority(idj) > mine {
+                        s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+                    }
+                }
+                Some(true)
+            });
+        } else if any_marked {
+            // A first round below the top: a marked candidate is decided
+            // only after every earlier marked neighbour, and a later one
+            // waits for it, so its count when it is visited is exactly its
+            // count then (a neighbour's decrements are released with its
+            // state and acquired here). Ghosts deleted this round are
+            // subtracted where they are seen, and from the counts after.
+            ctx.decide(states, pending, include, |i, id, conflicts, s| {
+                let mine = ctx.priority(id);
+                let mut ghosts_gone = 0;
+                for (j, idj) in conflicts.iter() {
+                    let sj = s[j].load(Ordering::Acquire);
+                    if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
+                        if ctx.priority(idj) < mine {
+                            return None;
                         }
+                    } else if gone(sj) && !owned.contains(&j) {
+                        ghosts_gone += 1;
                     }
-                    Some(delete)
-                },
-            );
+                }
+                let delete = slot(i).get() - ghosts_gone >= m;
+                if delete {
+                    decrement(&conflicts, s);
+                }
+                Some(delete)
+            });
         }
         // Every ghost deleted this round lowers the counts of its owned
         // neighbours still present (the halo cells only).
@@ -223,7 +267,7 @@ fn run_with<C: Count>(
         // One pass: deletions of the round, remaining pairs (each counted
         // by both of its candidates' owners), the next threshold; flags cleared.
         let box_volume = plan.grid.volume();
-        let (deleted, volume, counted, top) = states[owned.clone()]
+        let (deleted, volume, counted, top_left) = states[owned.clone()]
             .par_iter_mut()
             .enumerate()
             .with_min_len(4096)
@@ -246,13 +290,14 @@ fn run_with<C: Count>(
         for s in below.iter_mut().chain(&mut rest[owned.len()..]) {
             *s &= !(state::CANDIDATE | state::DECIDED);
         }
+        top = ctx.comm.max_u64(top_left as u64) as u32;
         let round = Round {
             threshold: m,
             deleted: ctx.comm.sum_u64(deleted),
             deleted_volume: ctx.comm.sum_u128(volume),
             overlapping_pairs: ctx.comm.sum_u64(counted) / 2,
             // Skip thresholds no candidate reaches.
-            next_threshold: (m - 1).min(ctx.comm.max_u64(top as u64) as u32),
+            next_threshold: (m - 1).min(top),
         };
         after_round(round, states)?;
         m = round.next_threshold;

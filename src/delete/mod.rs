@@ -437,26 +437,31 @@ mod tests {
                 .map(|s| s & state::DELETED == 0)
                 .collect::<Vec<_>>()
         );
-        // Algorithm 2, sequentially.
-        let mut alive = vec![true; n];
+        // Algorithm 2, sequentially, from the largest count and from below
+        // it (the first round then marks counts above its threshold).
         let count = |alive: &[bool], i: usize| conflicts[i].iter().filter(|&&j| alive[j]).count();
-        let top = (0..n).map(|i| count(&alive, i)).max().unwrap();
-        for m in (1..=top).rev() {
-            for &i in &order {
-                if alive[i] && count(&alive, i) >= m {
-                    alive[i] = false;
+        let top = (0..n).map(|i| count(&vec![true; n], i)).max().unwrap();
+        assert!(top > 4, "{psd}: {top}");
+        for start in [None, Some(top as u32 / 2)] {
+            let mut alive = vec![true; n];
+            for m in (1..=start.map_or(top, |s| s as usize)).rev() {
+                for &i in &order {
+                    if alive[i] && count(&alive, i) >= m {
+                        alive[i] = false;
+                    }
                 }
             }
+            let mut states = vec![0u8; n];
+            min_overlaps::run(&ctx, &mut states, start, |_, _| Ok(())).unwrap();
+            assert_eq!(
+                alive,
+                states
+                    .iter()
+                    .map(|s| s & state::DELETED == 0)
+                    .collect::<Vec<_>>(),
+                "{psd}, start {start:?}"
+            );
+            assert!(alive.iter().filter(|&&a| a).count() > 10);
         }
-        let mut states = vec![0u8; n];
-        min_overlaps::run(&ctx, &mut states, None, |_, _| Ok(())).unwrap();
-        assert_eq!(
-            alive,
-            states
-                .iter()
-                .map(|s| s & state::DELETED == 0)
-                .collect::<Vec<_>>()
-        );
-        assert!(alive.iter().filter(|&&a| a).count() > 10);
     }
 }
