@@ -49,8 +49,8 @@ pub struct Round {
 trait Count: Sync + Send {
     fn zero() -> Self;
     fn get(&self) -> u32;
-    fn set(&self, v: u32);
     fn decrement(&self);
+    fn add(&self, n: u32);
 }
 
 macro_rules! count_impl {
@@ -64,12 +64,12 @@ macro_rules! count_impl {
                 self.load(Ordering::Relaxed) as u32
             }
             #[inline]
-            fn set(&self, v: u32) {
-                self.store(v as $int, Ordering::Relaxed)
-            }
-            #[inline]
             fn decrement(&self) {
                 self.fetch_sub(1, Ordering::Relaxed);
+            }
+            #[inline]
+            fn add(&self, n: u32) {
+                self.fetch_add(n as $int, Ordering::Relaxed);
             }
         }
     };
@@ -127,19 +127,32 @@ fn run_with<C: Count>(
     let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
     let slot = |i: usize| &count[i - owned.start];
     {
+        // On the single grid each pair is counted once, from its lower row,
+        // for both its candidates: a cell's search sees only its own and
+        // later cells' rows (and every ghost: a ghost is never searched
+        // from), which halves the work of this pass. The level search keeps
+        // the whole neighbourhood.
         let snapshot: &[u8] = states;
+        let half = ctx.level_search().is_none();
+        let ghost = |i: usize| !owned.contains(&i);
         ctx.for_each_cell(plan.owned_cells(), |nb, c| {
+            let first = ctx.store.cell_start[c] as usize;
             ctx.visit_cell(
                 nb,
                 c,
-                |i| alive(snapshot[i]),
+                |i| alive(snapshot[i]) && (!half || i >= first || ghost(i)),
                 |i| alive(snapshot[i]),
                 |i, _, conflicts| {
-                    let n = conflicts
-                        .iter()
-                        .filter(|&(j, _)| alive(snapshot[j]))
-                        .count();
-                    slot(i).set(n as u32);
+                    let mut n = 0;
+                    for (j, _) in conflicts.iter() {
+                        if !half || ghost(j) {
+                            n += 1;
+                        } else if j > i {
+                            n += 1;
+                            slot(j).add(1);
+                        }
+                    }
+                    slot(i).add(n);
                 },
             )
         });

@@ -389,6 +389,9 @@ mod tests {
         // A narrow distribution (the single grid) and a wide one (levels).
         sequential_check([10.0, 9.0, 8.0], "uniform:0.4,1", 2.0, false);
         sequential_check([5.0, 3.0, 3.0], "lognormal:0.05,0.6", 0.8, true);
+        // A periodic axis of two cells, the fewest a scene allows (the
+        // other cell at both offsets).
+        sequential_check([4.0, 9.0, 6.0], "uniform:0.4,1", 2.0, false);
     }
 
     fn sequential_check(len: [f64; 3], psd: &str, insertion_fraction: f64, levels: bool) {
@@ -435,7 +438,8 @@ mod tests {
             states
                 .iter()
                 .map(|s| s & state::DELETED == 0)
-                .collect::<Vec<_>>()
+                .collect::<Vec<_>>(),
+            "{psd} in {len:?}"
         );
         // Algorithm 2, sequentially, from the largest count and from below
         // it (the first round then marks counts above its threshold).
