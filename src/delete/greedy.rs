@@ -10,6 +10,10 @@
 //! gathered from those few, not from the twenty or so candidates per kept
 //! sphere that the insertion drew. The result is the sequential one: every
 //! particle of an earlier band comes first in the order.
+//!
+//! A kept particle deletes its later undecided neighbours of its band on
+//! its rank itself, so they need no search: 1.09e6 searches instead of
+//! 1.40e6 for the 1.19e6 candidates of `--box 100,100,100 --radius 1`.
 
 use super::{as_atomic, load, state, Context};
 use crate::particles::CellRows;
@@ -48,6 +52,7 @@ pub fn run_from(
     let bands = band_count(ctx);
     label_bands(ctx, states, bands);
     let alive = |s: u8| s & state::DELETED == 0;
+    let owned = ctx.store.owned(ctx.plan);
     for b in first_band..bands {
         rounds += ctx.decide(
             states,
@@ -67,10 +72,18 @@ pub fn run_from(
                     }
                 }
                 if waiting {
-                    None
-                } else {
-                    Some(false)
+                    return None;
                 }
+                // Kept: its undecided neighbours held here, all later (an
+                // earlier one would have made it wait), are deleted now,
+                // without a search of their own (their own rule could only
+                // delete them too).
+                for (j, _) in conflicts.iter() {
+                    if owned.contains(&j) && load(s, j) & (state::DELETED | state::DECIDED) == 0 {
+                        s[j].fetch_or(state::DECIDED | state::DELETED, Ordering::Relaxed);
+                    }
+                }
+                Some(false)
             },
         );
         after_band(b, rounds, states)?;

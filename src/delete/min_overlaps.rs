@@ -215,11 +215,12 @@ fn run_with<C: Count>(
                     return None;
                 }
                 decrement(&conflicts, s);
-                // Its later marked neighbours held here are kept: decided now.
-                for (j, idj) in conflicts.iter() {
+                // Its undecided marked neighbours held here, all later (an
+                // earlier one would have made it wait), are kept: decided now.
+                for (j, _) in conflicts.iter() {
                     let open =
                         |sj: u8| sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE;
-                    if owned.contains(&j) && open(load(s, j)) && ctx.priority(idj) > mine {
+                    if owned.contains(&j) && open(load(s, j)) {
                         s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
                     }
                 }
