@@ -25,18 +25,21 @@ use crate::scene::{Algorithm, Scene};
 
 // Per-operation costs on one core of this machine (2 GHz Xeon), from whole
 // runs with `--threads 1` at radius 0.001, insertion fraction 5 (30 for
-// priority), walls, 2026-12-18 (README, "Deletion at scale"). The benches'
-// 10^5-candidate figures are 6-30 times lower: at scale the candidates no
-// longer fit in the caches.
+// priority), walls, 2026-12-18, and 2026-12-20 for algorithms 1 and 2
+// (README, "Deletion at scale"). The benches' 10^5-candidate figures are
+// lower: at scale the candidates no longer fit in the caches.
 
 /// Insertion, ns per candidate: 2.09 s for 1.68e7 candidates, 0.84 s for
 /// 7.16e6.
 pub const INSERT_NS_PER_CANDIDATE: f64 = 120.0;
-/// Algorithm 1, ns per candidate: 33.7 s for 1.68e7 candidates, 314 s for
-/// 1.68e8 (box 0.2413 and 0.52).
-pub const GREEDY_NS_PER_CANDIDATE: f64 = 1900.0;
-/// Algorithm 2, ns per candidate: 300.5 s for 1.68e7 candidates (box 0.2413).
-pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 17_900.0;
+/// Algorithm 1, ns per candidate: 7.36 s for 1.68e7 candidates (box
+/// 0.2413, `1be45ca`); 386.1 s for the 8.39e8 of each of 2 ranks at 1.68e9
+/// (460 ns).
+pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
+/// Algorithm 2, ns per candidate: 61.5 s for 1.68e7 candidates (box
+/// 0.2413, `1be45ca`); 349.3 s for the 8.55e7 the fullest of 2 ranks held
+/// at 1.68e8 (4 080 ns).
+pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 3_670.0;
 /// Priority, ns per candidate: 497 s for 7.16e6 candidates (box 0.1, F = 30).
 pub const PRIORITY_NS_PER_CANDIDATE: f64 = 69_000.0;
 /// Relaxation, ns per sphere and iteration: 104.1 s for 223 iterations of
