@@ -5,8 +5,11 @@
 //! (degree, priority) is smaller than that of every undecided neighbour is
 //! kept, and the neighbours of kept particles are deleted.
 
+use super::neighbourhood::Neighbourhood;
 use super::{state, Context};
 use crate::ghost;
+use crate::particles::CellRows;
+use rayon::prelude::*;
 
 fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
@@ -78,32 +81,50 @@ pub fn resume(
             .zip(least)
             .filter_map(|(&i, l)| l.then_some(i))
             .collect();
+        // The kept of this round (flagged CANDIDATE) delete their undecided
+        // neighbours: searched from the kept, owned and ghosts, rather than
+        // from every undecided particle (a kept one of an earlier round has
+        // no undecided neighbour left).
         for &i in &chosen {
-            states[i as usize] |= state::DECIDED;
+            states[i as usize] |= state::DECIDED | state::CANDIDATE;
         }
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         let snapshot: &[u8] = states;
-        let beaten: Vec<bool> = ctx.map_rows(
-            &work,
-            |j| snapshot[j] & state::DELETED == 0,
-            |i, _, conflicts| {
-                undecided(snapshot[i])
-                    && conflicts.iter().any(|(j, _)| {
-                        snapshot[j] & (state::DECIDED | state::DELETED) == state::DECIDED
-                    })
-            },
-        );
-        let doomed: Vec<u32> = work
-            .iter()
-            .zip(beaten)
-            .filter_map(|(&i, b)| b.then_some(i))
+        let fresh = |s: u8| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE;
+        let owned = ctx.store.owned(ctx.plan);
+        let reached: Vec<u32> = (0..ctx.plan.local_cells())
+            .into_par_iter()
+            .with_min_len(64)
+            .map_init(Neighbourhood::default, |nb, c| {
+                let mut out = Vec::new();
+                ctx.visit_cell(
+                    nb,
+                    c,
+                    |j| undecided(snapshot[j]) || fresh(snapshot[j]),
+                    |j| fresh(snapshot[j]),
+                    |_, _, conflicts| {
+                        out.extend(
+                            conflicts
+                                .iter()
+                                .filter(|&(j, _)| owned.contains(&j) && undecided(snapshot[j]))
+                                .map(|(j, _)| j as u32),
+                        );
+                    },
+                );
+                out
+            })
+            .flatten_iter()
             .collect();
-        for &i in &doomed {
-            states[i as usize] |= state::DECIDED | state::DELETED;
+        let mut doomed = 0u64;
+        for &i in &reached {
+            let s = &mut states[i as usize];
+            doomed += undecided(*s) as u64;
+            *s |= state::DECIDED | state::DELETED;
         }
+        states.par_iter_mut().for_each(|s| *s &= !state::CANDIDATE);
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         work.retain(|&i| undecided(states[i as usize]));
-        let deleted = ctx.comm.sum_u64(doomed.len() as u64);
+        let deleted = ctx.comm.sum_u64(doomed);
         let last = ctx.comm.sum_u64(work.len() as u64) == 0;
         after_round(round, deleted, last, states)?;
         if last {
