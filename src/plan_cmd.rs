@@ -40,8 +40,9 @@ pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
 /// 0.2413, `1be45ca`); 349.3 s for the 8.55e7 the fullest of 2 ranks held
 /// at 1.68e8 (4 080 ns).
 pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 3_670.0;
-/// Priority, ns per candidate: 497 s for 7.16e6 candidates (box 0.1, F = 30).
-pub const PRIORITY_NS_PER_CANDIDATE: f64 = 69_000.0;
+/// Priority, ns per candidate: 100.2 s for 7.16e6 candidates (box 0.1,
+/// F = 30, `7760a0e`).
+pub const PRIORITY_NS_PER_CANDIDATE: f64 = 14_000.0;
 /// Relaxation, ns per sphere and iteration: 104.1 s for 223 iterations of
 /// 1 018 715 spheres (`--box 1,1,1 --radius 0.0052 --periodic xyz
 /// --target-fraction 0.60 --threads 1`).

@@ -78,9 +78,10 @@ pub struct Cli {
     #[arg(long, value_name = "AXES")]
     pub periodic: Option<String>,
     /// 1 (keep in order, delete what overlaps), 2 (delete the most overlapped first),
-    /// priority (keep the least overlapped first: 0.39 at F = 30, but slow: about 70 µs
-    /// per candidate per core at scale, 8 min on one core for 1e5 spheres; use it below
-    /// about 1e5 spheres, and relax for more or above 0.40), or relax (place the
+    /// priority (keep the least overlapped first: 0.39 at F = 30, but slow: about 14 µs
+    /// per candidate per core at scale, 100 s on one core for 1e5 spheres where relax
+    /// takes under 4 s; use it below about 1e5 spheres, and relax for more or above 0.40), or
+    /// relax (place the
     /// spheres a target needs, then push them apart) [default: 2; relax for targets
     /// above 0.30, or when deletion ends below the target]. Algorithm 1 is the fastest.
     #[arg(long, value_name = "1|2|priority|relax")]
