@@ -263,6 +263,8 @@ impl Deletion<'_> {
                 let bands = u64::from(greedy::band_count(&ctx));
                 let rounds = greedy::run_from(&ctx, states, band, exchanges, |b, exchanges, s| {
                     let b = u64::from(b) + 1;
+                    // A line per band: at 10^8 a band takes minutes.
+                    progress.say(|| format!("delete (algorithm 1): band {b} of {bands} decided, {exchanges} exchange round(s)"));
                     after(at(b, b, exchanges), b == bands, s, &clock)
                 })?;
                 let st = measure::measure_fraction(plan, store, comm, |i| alive(states, i));
