@@ -284,12 +284,14 @@ fn checkpoint_columns(path: &Path) -> Vec<Vec<u64>> {
 }
 
 /// A run killed with SIGKILL (no chance to clean up) once its first
-/// checkpoint is on disk resumes to the same bits.
+/// checkpoint is on disk resumes to the same bits. The scene runs for about
+/// 0.8 s on idle cores: one of 0.2 s (box 30) could end right after its
+/// first checkpoint, before the kill.
 #[test]
 fn a_run_killed_with_sigkill_resumes_to_the_same_bits() {
     let scene = [
         "--box",
-        "30,30,30",
+        "50,50,50",
         "--periodic",
         "xyz",
         "--target-fraction",

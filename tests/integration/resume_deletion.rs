@@ -129,9 +129,11 @@ fn a_killed_deletion_resumes_to_the_bits_of_an_uninterrupted_one() {
 /// 2.6e5 candidates, about 80 rounds of a few hundredths of a second each.
 #[test]
 fn a_deletion_killed_with_sigkill_resumes_to_the_same_bits() {
+    // About 1.1 s on idle cores (box 0.06 took 0.5 s since algorithm 2's
+    // independent sets: too close to the first checkpoint at 0.2 s).
     let scene = [
         "--box",
-        "0.06,0.06,0.06",
+        "0.08,0.08,0.08",
         "--radius",
         "0.001",
         "--algorithm",
