@@ -22,13 +22,13 @@
 //! They are held in 16 bits when no count can exceed that (the usual case:
 //! a count is at most the candidates of 27 cells), else in 32.
 
-use super::neighbourhood::{Conflicts, Neighbourhood};
+use super::neighbourhood::Neighbourhood;
 use super::{load, state, Context};
 use crate::ghost;
 use crate::measure::volume_fixed;
 use crate::particles::CellRows;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU16, AtomicU32, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
 
 /// The figures of one round, for the trace.
 #[derive(Debug, Clone, Copy)]
@@ -187,13 +187,6 @@ fn run_with<C: Count>(
         // Only marked candidates can go this round; a deleted owned one
         // lowers its owned neighbours' counts itself, ghosts' owners only
         // their own (the rest after the round).
-        let decrement = |conflicts: &Conflicts, s: &[AtomicU8]| {
-            for (j, _) in conflicts.iter() {
-                if owned.contains(&j) && alive(load(s, j)) {
-                    slot(j).decrement();
-                }
-            }
-        };
         let any_marked = ctx.comm.sum_u64(marked) > 0;
         if any_marked && m == top {
             // Every marked count is m: deleted if and only if no earlier
@@ -214,14 +207,16 @@ fn run_with<C: Count>(
                 if waits {
                     return None;
                 }
-                decrement(&conflicts, s);
-                // Its undecided marked neighbours held here, all later (an
-                // earlier one would have made it wait), are kept: decided now.
+                // Lower its owned neighbours' counts; its undecided marked
+                // ones, all later (an earlier one would have made it wait),
+                // are kept: decided now.
                 for (j, _) in conflicts.iter() {
-                    let open =
-                        |sj: u8| sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE;
-                    if owned.contains(&j) && open(load(s, j)) {
-                        s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+                    let sj = load(s, j);
+                    if owned.contains(&j) && alive(sj) {
+                        slot(j).decrement();
+                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
+                            s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+                        }
                     }
                 }
                 Some(true)
@@ -248,7 +243,11 @@ fn run_with<C: Count>(
                 }
                 let delete = slot(i).get() - ghosts_gone >= m;
                 if delete {
-                    decrement(&conflicts, s);
+                    for (j, _) in conflicts.iter() {
+                        if owned.contains(&j) && alive(load(s, j)) {
+                            slot(j).decrement();
+                        }
+                    }
                 }
                 Some(delete)
             });

@@ -433,14 +433,13 @@ mod tests {
         }
         let mut states = vec![0u8; n];
         greedy::run(&ctx, &mut states);
-        assert_eq!(
-            alive,
+        let kept = |states: &[u8]| {
             states
                 .iter()
                 .map(|s| s & state::DELETED == 0)
-                .collect::<Vec<_>>(),
-            "{psd} in {len:?}"
-        );
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(alive, kept(&states), "{psd} in {len:?}");
         // Algorithm 2, sequentially, from the largest count and from below
         // it (the first round then marks counts above its threshold).
         let count = |alive: &[bool], i: usize| conflicts[i].iter().filter(|&&j| alive[j]).count();
@@ -457,14 +456,7 @@ mod tests {
             }
             let mut states = vec![0u8; n];
             min_overlaps::run(&ctx, &mut states, start, |_, _| Ok(())).unwrap();
-            assert_eq!(
-                alive,
-                states
-                    .iter()
-                    .map(|s| s & state::DELETED == 0)
-                    .collect::<Vec<_>>(),
-                "{psd}, start {start:?}"
-            );
+            assert_eq!(alive, kept(&states), "{psd}, start {start:?}");
             assert!(alive.iter().filter(|&&a| a).count() > 10);
         }
     }

@@ -121,7 +121,10 @@ pub fn resume(
             doomed += undecided(*s) as u64;
             *s |= state::DECIDED | state::DELETED;
         }
-        states.par_iter_mut().for_each(|s| *s &= !state::CANDIDATE);
+        // Flags off where they were set; the ghosts' come with the refresh.
+        for &i in &chosen {
+            states[i as usize] &= !state::CANDIDATE;
+        }
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
         work.retain(|&i| undecided(states[i as usize]));
         let deleted = ctx.comm.sum_u64(doomed);
