@@ -9,15 +9,17 @@
 //! implicit in the sorted storage (`cell_start`), and so is the id: the
 //! `k`-th candidate of global cell `g` is `particle_id(g, k)`. Deletion
 //! states and counts live beside it in the algorithms. The survivors are
-//! turned into a full [`Particles`] store (f64 centres, ids) for the later
+//! turned into a full [`crate::particles::Particles`] store (f64 centres, ids) for the later
 //! stages and the output.
 
 use crate::error::{try_filled, Error, Result};
 use crate::insert::{self, particle_id, InsertParams};
-use crate::particles::{CellRows, Particles, Radii};
+use crate::particles::CellRows;
 use crate::plan::Plan;
 use crate::psd::RadiusCode;
 use rayon::prelude::*;
+
+mod survivors;
 
 /// What a failed allocation of the store names.
 const WHAT: &str = "the candidate store";
@@ -128,76 +130,6 @@ impl Candidates {
     /// The local cell holding candidate `i`.
     pub fn cell_of(&self, i: usize) -> usize {
         self.cell_start.partition_point(|&s| s as usize <= i) - 1
-    }
-
-    /// The candidates for which `keep` holds, as a full particle store
-    /// (owned and halo cells, in storage order). Two passes, count then
-    /// fill, so the survivors are allocated once at their exact size while
-    /// the candidate store is still held: that moment is the deletion
-    /// pipeline's peak.
-    pub fn survivors(&self, plan: &Plan, keep: impl Fn(usize) -> bool + Sync) -> Result<Particles> {
-        const WHAT: &str = "the surviving particles";
-        let cells = plan.local_cells();
-        let mut cell_start = try_filled(cells + 1, 0u32, WHAT)?;
-        cell_start[1..]
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(1024)
-            .for_each(|(c, n)| *n = self.cell(c).filter(|&i| keep(i)).count() as u32);
-        for c in 0..cells {
-            cell_start[c + 1] += cell_start[c];
-        }
-        let n = cell_start[cells] as usize;
-        let mut position = try_filled(n, [0.0; 3], WHAT)?;
-        let mut id = try_filled(n, 0u64, WHAT)?;
-        let mut radius = match &self.radius {
-            CandidateRadii::Uniform(r) => Radii::Uniform(*r),
-            CandidateRadii::Coded { .. } => Radii::PerParticle(try_filled(n, 0.0, WHAT)?),
-        };
-        let coded = self.radius.coded();
-        // One task per plane, each filling its own slice of the output.
-        let pc = plan.grid.plane_cells();
-        let planes: Vec<std::ops::Range<usize>> = (0..plan.slots.len())
-            .map(|s| cell_start[s * pc] as usize..cell_start[(s + 1) * pc] as usize)
-            .collect();
-        let mut radius_out = match &mut radius {
-            Radii::PerParticle(v) => Some(v.as_mut_slice()),
-            Radii::Uniform(_) => None,
-        };
-        let mut parts = Vec::with_capacity(planes.len());
-        let (mut pos_rest, mut id_rest) = (position.as_mut_slice(), id.as_mut_slice());
-        for (s, rows) in planes.iter().enumerate() {
-            let (p, pr) = std::mem::take(&mut pos_rest).split_at_mut(rows.len());
-            let (i, ir) = std::mem::take(&mut id_rest).split_at_mut(rows.len());
-            let r = radius_out.take().map(|v| {
-                let (r, rr) = v.split_at_mut(rows.len());
-                radius_out = Some(rr);
-                r
-            });
-            (pos_rest, id_rest) = (pr, ir);
-            parts.push((s, p, i, r));
-        }
-        parts.into_par_iter().for_each(|(s, pos, ids, mut rad)| {
-            let mut k = 0;
-            for c in s * pc..(s + 1) * pc {
-                for i in self.cell(c) {
-                    if keep(i) {
-                        pos[k] = self.centre(plan, c, i);
-                        ids[k] = self.id(plan, c, i);
-                        if let (Some(out), Some(v)) = (rad.as_deref_mut(), coded) {
-                            out[k] = v.get(i);
-                        }
-                        k += 1;
-                    }
-                }
-            }
-        });
-        Ok(Particles {
-            position,
-            radius,
-            id,
-            cell_start,
-        })
     }
 }
 
@@ -356,6 +288,17 @@ fn split_rows<'a, T>(mut v: &'a mut [T], lens: &[usize]) -> Vec<&'a mut [T]> {
     out
 }
 
+/// Calls `f` with the plan of every rank of `grid` on one rank and on
+/// three (tests).
+#[cfg(test)]
+pub(crate) fn each_rank_of(grid: &crate::grid::CellGrid, mut f: impl FnMut(Plan)) {
+    for ranks in [1, 3] {
+        for rank in 0..ranks {
+            f(Plan::new(grid.clone(), rank, ranks).unwrap());
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,16 +318,13 @@ mod tests {
                 sizes: &sizes,
                 insertion_fraction: 2.0,
             };
-            for ranks in [1, 3] {
-                for rank in 0..ranks {
-                    let plan = Plan::new(grid.clone(), rank, ranks).unwrap();
-                    let full = insert::insert_snapped(&plan, &params);
-                    let compact = insert(&plan, &params).unwrap();
-                    assert_eq!(compact.cell_start, full.cell_start);
-                    let back = compact.survivors(&plan, |_| true).unwrap();
-                    assert_eq!(back, full);
-                }
-            }
+            each_rank_of(&grid, |plan| {
+                let full = insert::insert_snapped(&plan, &params);
+                let compact = insert(&plan, &params).unwrap();
+                assert_eq!(compact.cell_start, full.cell_start);
+                let back = compact.survivors(&plan, |_| true).unwrap();
+                assert_eq!(back, full);
+            });
         }
     }
 

@@ -50,7 +50,7 @@ fn deletion_memory_is_the_runs_check_figure() {
     let run_size = run::insert_size(
         &grid,
         &params,
-        run::deletion_bytes_per_candidate(true, false),
+        run::deletion_bytes_per_candidate(true, false, 5.0),
         3,
     )
     .unwrap();
@@ -183,7 +183,7 @@ fn notes_the_switch_to_relaxation() {
 fn a_level_search_that_does_not_fit_falls_back_to_the_single_grid() {
     let wide = scene("box = [6.0, 6.0, 6.0]\npsd = \"lognormal:0.05,0.6\"\nalgorithm = \"1\"\n");
     let levels = run::deletion_bytes_per_candidate_of(&wide);
-    let single = run::deletion_bytes_per_candidate(false, false);
+    let single = run::deletion_bytes_per_candidate(false, false, wide.insertion_fraction);
     assert!(levels > single + 10.0, "{levels} {single}");
     let roomy = size(&wide, &options(1), None).unwrap();
     let per = |s: &Sizing| s.memory.per_item;

@@ -120,9 +120,8 @@ fn delete_and_finish(
         candidates,
     };
     deletion.run(&mut states, clock, from, &mut trace)?;
-    let mut particles = store.survivors(plan, |i| states[i] & state::DELETED == 0)?;
-    drop(states);
-    drop(store);
+    drop(deletion);
+    let mut particles = store.into_survivors(plan, states, |s| s & state::DELETED == 0)?;
 
     if scene.refill > 0 {
         progress.stage("refill");

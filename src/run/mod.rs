@@ -41,6 +41,9 @@ pub struct Summary {
     pub passing: Option<Passing>,
     /// The settled bed (`--gravity`).
     pub bed: Option<crate::bed::Bed>,
+    /// The largest peak resident memory of any rank, in bytes, at the end
+    /// of the write (None where the system does not tell).
+    pub peak_memory: Option<u64>,
 }
 
 /// Prints progress on rank 0 unless quiet, with a bar below the lines when
@@ -233,6 +236,8 @@ fn finish(
         progress.say(|| line);
     }
 
+    // Every rank's peak, for the user sizing the next run: the largest.
+    let peak = comm.max_u64(peak_resident_memory().unwrap_or(0));
     let summary = Summary {
         stats,
         candidates,
@@ -240,6 +245,7 @@ fn finish(
         target_reached,
         passing,
         bed,
+        peak_memory: (peak > 0).then_some(peak),
     };
     progress.say(|| summary_text(scene, &summary));
     Ok(summary)
@@ -406,6 +412,12 @@ pub fn summary_text(scene: &Scene, s: &Summary) -> String {
     out += "  stage times (s)   ";
     for st in &s.trace.stages {
         out += &format!(" {} {:.3}", st.name, st.seconds);
+    }
+    if let Some(bytes) = s.peak_memory {
+        out += &format!(
+            "\n  peak memory        {:.1} MiB on the fullest rank (resident)",
+            bytes as f64 / 1048576.0
+        );
     }
     out += &format!("\n  output             {}\n", scene.output.display());
     out

@@ -16,39 +16,59 @@ use crate::plan::Plan;
 use crate::relax;
 use crate::scene::Scene;
 
-/// Bytes per candidate the deletion pipeline holds at its peak: the
-/// compact store, the state byte and the cell rows (about 0.4), plus the
-/// larger of algorithm 2's 16-bit count (freed before the survivors are
-/// built) and the survivors' full store (32 bytes for one of about 17
-/// candidates). Measured: 9.5 bytes per candidate per rank at 1.68e9
-/// candidates on 2 ranks (README, "Deletion at scale"). Also `packgen
-/// plan`'s (one source of truth). `levels`: the conflict search runs on
-/// levels of cells ([`deletion_on_levels`]); it then holds
+/// Bytes per candidate the deletion pipeline holds at its peak, the larger
+/// of two moments:
+/// * the deletion: the compact store, the state byte, the cell rows (about
+///   0.4) and algorithm 2's 16-bit count;
+/// * the survivors ([`crate::candidates::Candidates::into_survivors`]): the
+///   store compacted to them, their ids, centres and radii, and both cell
+///   rows, at [`SURVIVOR_SHARE_AT_F1`] survivors per candidate divided by
+///   the insertion fraction `insertion_fraction` (the survivors are built
+///   after the store gives up the deleted rows, so at the default fraction
+///   they stay below the deletion's peak).
+///
+/// Measured: 9.5 bytes per candidate per rank at 1.68e9 candidates on 2
+/// ranks (README, "Deletion at scale"). Also `packgen plan`'s (one source
+/// of truth). `levels`: the conflict search runs on levels of cells
+/// ([`deletion_on_levels`]); it then holds
 /// [`crate::delete::levels::BYTES_PER_CANDIDATE`] more, counted at its
 /// bound (measured: 49 bytes per candidate above the base for
 /// `--psd lognormal:0.05,0.6 --box 6,6,6 --algorithm 1`, 69.5 planned).
-pub fn deletion_bytes_per_candidate(mono: bool, levels: bool) -> f64 {
+pub fn deletion_bytes_per_candidate(mono: bool, levels: bool, insertion_fraction: f64) -> f64 {
     let search = if levels && !mono {
         crate::delete::levels::BYTES_PER_CANDIDATE
     } else {
         0.0
     };
-    candidates::bytes_per_candidate(mono) + 1.0 + 0.5 + 2.0 + search
+    let store = candidates::bytes_per_candidate(mono);
+    let deletion = store + 1.0 + 0.5 + 2.0 + search;
+    let share = (SURVIVOR_SHARE_AT_F1 / insertion_fraction).min(1.0);
+    let sphere = 8.0 + 24.0 + if mono { 0.0 } else { 8.0 };
+    let survivors = 1.0 + share * (store + sphere);
+    deletion.max(survivors)
 }
+
+/// Survivors per candidate times the insertion fraction, a bound from the
+/// runs: 0.28 for algorithm 1 and 0.31 for algorithm 2 with one radius, 0.45
+/// for algorithm 1 on `lognormal:0.000910,0.25` (151 383 290 of 1 682 488 888
+/// candidates at fraction 5; the deletions keep the small spheres rather
+/// than the large, so a distribution keeps more of them in number).
+pub const SURVIVOR_SHARE_AT_F1: f64 = 0.5;
 
 /// [`deletion_bytes_per_candidate`] for the candidates `scene` draws.
 pub fn deletion_bytes_per_candidate_of(scene: &Scene) -> f64 {
     let volume: f64 = scene.box_len.iter().product();
     let candidates = scene.insertion_fraction * volume / scene.sizes.mean_volume();
     let levels = deletion_on_levels(&scene.sizes, candidates, volume);
-    deletion_bytes_per_candidate(scene.sizes.is_mono(), levels)
+    deletion_bytes_per_candidate(scene.sizes.is_mono(), levels, scene.insertion_fraction)
 }
 
 /// The bytes per candidate a deletion is checked against, best first: with
 /// the level search when the scene would use one, then on the single grid
 /// (the same conflicts, more time, no index).
 pub fn deletion_bytes_choices(scene: &Scene) -> Vec<f64> {
-    let single = deletion_bytes_per_candidate(scene.sizes.is_mono(), false);
+    let single =
+        deletion_bytes_per_candidate(scene.sizes.is_mono(), false, scene.insertion_fraction);
     let planned = deletion_bytes_per_candidate_of(scene);
     if planned > single {
         vec![planned, single]
@@ -127,6 +147,14 @@ pub fn available_memory() -> Option<f64> {
     let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib * 1024.0)
+}
+
+/// This process's peak resident memory so far (`VmHWM`), if readable.
+pub fn peak_resident_memory() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 /// Most candidates one rank may be expected to hold: the compact store

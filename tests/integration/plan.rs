@@ -161,3 +161,37 @@ fn plan_refuses_more_ranks_than_planes() {
     let out = plan(dir.path(), &["--box", "40,20,20", "--ranks", "0"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// A deletion's peak is its store and states (7.5 bytes per candidate
+/// with one radius, algorithm 1): the survivors are built after the store
+/// gives up its deleted rows, not beside it (which held 9.4 bytes per
+/// candidate here). The run reports its peak resident memory, and that
+/// stays below what `packgen plan` said. About 9.5e6 candidates, so the
+/// program's own 20 MB or so is a small part.
+#[test]
+fn a_deletion_peaks_at_its_store_within_the_plan() {
+    let dir = tempdir();
+    let scene = ["--box", "200,200,200", "--algorithm", "1"];
+    let planned = plan(dir.path(), &[&scene[..], &["--ranks", "1"]].concat());
+    assert!(planned.status.success());
+    let planned = String::from_utf8_lossy(&planned.stdout).to_string();
+    let out = ok(dir.path(), &[&scene[..], &["-o", "p.h5"]].concat());
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let mib = number(&text, "peak memory");
+    assert!(
+        figure(&text, "peak memory").contains("MiB on the fullest rank"),
+        "{text}"
+    );
+    let peak = mib * 1048576.0;
+    let candidates = number(&text, "candidates");
+    let per_candidate = (peak - 20e6) / candidates;
+    assert!(
+        (6.0..8.1).contains(&per_candidate),
+        "{per_candidate} bytes per candidate:\n{text}"
+    );
+    assert!(
+        peak < number(&planned, "peak memory per rank"),
+        "{planned}\n{text}"
+    );
+}
