@@ -92,10 +92,7 @@ impl<'a> Context<'a> {
             threshold,
             seed,
             priorities: rng::Priorities::new(seed),
-            reach: Reach {
-                step: plan.grid.h.map(|h| h / unit),
-                threshold,
-            },
+            reach: Reach::new(plan.grid.h.map(|h| h / unit), threshold),
             levels: None,
         }
     }
