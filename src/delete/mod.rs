@@ -389,10 +389,16 @@ mod tests {
         // A periodic axis of two cells, the fewest a scene allows (the
         // other cell at both offsets).
         sequential_check([4.0, 9.0, 6.0], "uniform:0.4,1", 2.0, false);
+        // One radius (its own distance test, in AVX2 lanes where the CPU
+        // has them).
+        sequential_check([10.0, 9.0, 8.0], "mono", 2.0, false);
     }
 
     fn sequential_check(len: [f64; 3], psd: &str, insertion_fraction: f64, levels: bool) {
-        let sizes = crate::psd::SizeDistribution::parse(psd, None).unwrap();
+        let sizes = match psd {
+            "mono" => crate::psd::SizeDistribution::Mono(0.7),
+            _ => crate::psd::SizeDistribution::parse(psd, None).unwrap(),
+        };
         let grid = CellGrid::new([0.0; 3], len, [true, false, true], 2.0 * sizes.r_max());
         let plan = Plan::new(grid.clone(), 0, 1).unwrap();
         let params = crate::insert::InsertParams {

@@ -352,7 +352,12 @@ impl Neighbourhood {
     /// [`Neighbourhood::scan`] compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn scan_avx2(&mut self, e: usize, step: [f64; 3], limit2: impl Fn(usize, usize) -> f64) -> usize {
+    unsafe fn scan_avx2(
+        &mut self,
+        e: usize,
+        step: [f64; 3],
+        limit2: impl Fn(usize, usize) -> f64,
+    ) -> usize {
         self.scan(e, step, limit2)
     }
 
