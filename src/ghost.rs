@@ -9,6 +9,7 @@
 use crate::comm::{Comm, NeighbourMessages};
 use crate::particles::{CellBatch, CellRows, Particles, Radii};
 use crate::plan::Plan;
+use std::ops::Range;
 
 /// A fixed-size value that can be sent as little-endian bytes.
 pub trait Wire: Copy {
@@ -136,42 +137,64 @@ fn decode_plane(bytes: &[u8], plane_cells: usize, per_particle_radius: bool) -> 
     }
 }
 
-/// Replaces the halo planes with fresh copies of their owners' particles.
+/// Replaces the halo planes with fresh copies of their owners' particles,
+/// in place: the owned rows move (once, by the change in the lower halo's
+/// size) and the received halos are written around them, so no column is
+/// copied whole or allocated anew (a relaxation re-bins tens of times).
 pub fn rebuild_halo(plan: &Plan, comm: &dyn Comm, particles: &mut Particles) {
     if plan.lower_rank.is_none() && plan.upper_rank.is_none() {
         return;
     }
     let received = exchange(plan, comm, |p| encode_plane(plan, particles, p));
-    let (lower, upper) = halo_planes(plan);
     let pc = plan.grid.plane_cells();
     let per_particle = matches!(particles.radius, Radii::PerParticle(_));
-    let uniform = match &particles.radius {
-        Radii::Uniform(r) => Some(*r),
-        Radii::PerParticle(_) => None,
+    let owned_slots = plan.first_owned_slot..plan.first_owned_slot + plan.owned_planes();
+    // Slot 0 is the lower halo when there is one; the last slot the upper
+    // halo when it is another plane (two planes on two periodic ranks
+    // share one halo plane, filled from below).
+    // (A neighbour always sends its plane's counts.)
+    let halo = |bytes: &[u8], present: bool| {
+        assert!(!present || !bytes.is_empty(), "a halo plane came empty");
+        present.then(|| decode_plane(bytes, pc, per_particle))
     };
-    let batches: Vec<CellBatch> = plan
-        .slots
-        .iter()
-        .enumerate()
-        .map(|(s, &p)| {
-            if Some(p) == lower && !received.lower.is_empty() {
-                decode_plane(&received.lower, pc, per_particle)
-            } else if Some(p) == upper && !received.upper.is_empty() {
-                decode_plane(&received.upper, pc, per_particle)
-            } else {
-                let cells = s * pc..(s + 1) * pc;
-                let range = particles.cells(cells.clone());
-                CellBatch {
-                    position: particles.position[range.clone()].to_vec(),
-                    radius: match &particles.radius {
-                        Radii::PerParticle(r) => r[range.clone()].to_vec(),
-                        Radii::Uniform(_) => Vec::new(),
-                    },
-                    id: particles.id[range].to_vec(),
-                    counts: cells.map(|c| particles.cell(c).len() as u32).collect(),
-                }
-            }
-        })
-        .collect();
-    *particles = Particles::from_batches(batches, plan.local_cells(), uniform);
+    let lower = halo(&received.lower, owned_slots.start == 1);
+    let upper = halo(&received.upper, owned_slots.end < plan.slots.len());
+    let empty = CellBatch::default();
+    let (lower, upper) = (lower.as_ref().unwrap_or(&empty), upper.as_ref().unwrap_or(&empty));
+    let owned = particles.cells(owned_slots.start * pc..owned_slots.end * pc);
+    splice(&mut particles.position, &owned, &lower.position, &upper.position);
+    splice(&mut particles.id, &owned, &lower.id, &upper.id);
+    if let Radii::PerParticle(r) = &mut particles.radius {
+        splice(r, &owned, &lower.radius, &upper.radius);
+    }
+    // The rows of every cell: the lower halo's counts, the owned cells
+    // shifted, the upper halo's counts.
+    let cs = &mut particles.cell_start;
+    let shift = |x: u32| (x as i64 - owned.start as i64 + lower.id.len() as i64) as u32;
+    for c in owned_slots.start * pc..=owned_slots.end * pc {
+        cs[c] = shift(cs[c]);
+    }
+    let mut at = 0u32;
+    for (c, &k) in lower.counts.iter().enumerate() {
+        cs[c] = at;
+        at += k;
+    }
+    let mut at = cs[owned_slots.end * pc];
+    for (c, &k) in upper.counts.iter().enumerate() {
+        at += k;
+        cs[owned_slots.end * pc + c + 1] = at;
+    }
+}
+
+/// Puts `lower` before and `upper` after the rows `owned` of `column`
+/// (dropping what was around them), moving the owned rows once.
+fn splice<T: Copy + Default>(column: &mut Vec<T>, owned: &Range<usize>, lower: &[T], upper: &[T]) {
+    let len = lower.len() + owned.len() + upper.len();
+    if len > column.len() {
+        column.resize(len, T::default());
+    }
+    column.copy_within(owned.clone(), lower.len());
+    column[..lower.len()].copy_from_slice(lower);
+    column[lower.len() + owned.len()..len].copy_from_slice(upper);
+    column.truncate(len);
 }
