@@ -171,8 +171,8 @@ pub fn rebuild_halo(plan: &Plan, comm: &dyn Comm, particles: &mut Particles) {
     // shifted, the upper halo's counts.
     let cs = &mut particles.cell_start;
     let shift = |x: u32| (x as i64 - owned.start as i64 + lower.id.len() as i64) as u32;
-    for c in owned_slots.start * pc..=owned_slots.end * pc {
-        cs[c] = shift(cs[c]);
+    for x in &mut cs[owned_slots.start * pc..=owned_slots.end * pc] {
+        *x = shift(*x);
     }
     let mut at = 0u32;
     for (c, &k) in lower.counts.iter().enumerate() {
