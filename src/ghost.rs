@@ -160,9 +160,17 @@ pub fn rebuild_halo(plan: &Plan, comm: &dyn Comm, particles: &mut Particles) {
     let lower = halo(&received.lower, owned_slots.start == 1);
     let upper = halo(&received.upper, owned_slots.end < plan.slots.len());
     let empty = CellBatch::default();
-    let (lower, upper) = (lower.as_ref().unwrap_or(&empty), upper.as_ref().unwrap_or(&empty));
+    let (lower, upper) = (
+        lower.as_ref().unwrap_or(&empty),
+        upper.as_ref().unwrap_or(&empty),
+    );
     let owned = particles.cells(owned_slots.start * pc..owned_slots.end * pc);
-    splice(&mut particles.position, &owned, &lower.position, &upper.position);
+    splice(
+        &mut particles.position,
+        &owned,
+        &lower.position,
+        &upper.position,
+    );
     splice(&mut particles.id, &owned, &lower.id, &upper.id);
     if let Radii::PerParticle(r) = &mut particles.radius {
         splice(r, &owned, &lower.radius, &upper.radius);

@@ -92,7 +92,10 @@ impl<'a> Context<'a> {
             threshold,
             seed,
             priorities: rng::Priorities::new(seed),
-            reach: Reach::new(plan.grid.h.map(|h| h / unit), threshold),
+            reach: Reach {
+                step: plan.grid.h.map(|h| h / unit),
+                threshold,
+            },
             levels: None,
         }
     }
@@ -389,8 +392,7 @@ mod tests {
         // A periodic axis of two cells, the fewest a scene allows (the
         // other cell at both offsets).
         sequential_check([4.0, 9.0, 6.0], "uniform:0.4,1", 2.0, false);
-        // One radius (its own distance test, in AVX2 lanes where the CPU
-        // has them).
+        // One radius (its own limit in the distance test).
         sequential_check([10.0, 9.0, 8.0], "mono", 2.0, false);
     }
 

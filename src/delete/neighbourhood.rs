@@ -10,7 +10,6 @@
 
 use crate::candidates::{CandidateRadii, Candidates};
 use crate::insert::{particle_id, OFFSET_BITS};
-use crate::particles::CellRows;
 use crate::plan::Plan;
 
 /// One lattice unit in cell edges.
@@ -28,24 +27,6 @@ pub struct Reach {
     /// Lattice step along each axis (`h / 65536`).
     pub step: [f64; 3],
     pub threshold: f64,
-    /// The CPU has AVX2: the distance test runs compiled for it (the same
-    /// bits: no fused operations).
-    pub avx2: bool,
-}
-
-impl Reach {
-    /// The reach of lattice steps `step` and tolerated overlap `threshold`.
-    pub fn new(step: [f64; 3], threshold: f64) -> Self {
-        #[cfg(target_arch = "x86_64")]
-        let avx2 = std::is_x86_feature_detected!("avx2");
-        #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = false;
-        Reach {
-            step,
-            threshold,
-            avx2,
-        }
-    }
 }
 
 /// The gathered neighbourhood of one cell.
@@ -221,41 +202,38 @@ impl Neighbourhood {
                     let rows = store.cell_start[cells.start] as usize
                         ..store.cell_start[cells.end] as usize;
                     self.reserve(n + rows.len() + BLOCK);
-                    // Cell by cell: the included rows, then their entries
-                    // from the cell's own corner and first id (an id is its
-                    // cell's key and its place in the cell).
-                    for (k, cell) in cells.enumerate() {
-                        let own = store.cell(cell);
-                        let start = n;
-                        for i in own.clone() {
-                            self.row[n] = i as u32;
-                            n += include(i) as usize;
-                        }
+                    let start = n;
+                    for i in rows.clone() {
+                        self.row[n] = i as u32;
+                        n += include(i) as usize;
+                    }
+                    // Row boundaries of the run's cells: an entry's cell is
+                    // the number of boundaries at or below its row.
+                    let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
+                    let bounds = [bound(1), bound(2)];
+                    let firsts = [rows.start, bounds[0], bounds[1]];
+                    for e in start..n {
+                        let i = self.row[e] as usize;
+                        let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
                         let mut at = base;
                         at[d] = run.offset[k] as f64 * UNIT;
-                        let id0 = particle_id(first_key + (run.first + k) as u64, 0)
-                            .wrapping_sub(own.start as u64);
-                        let rows = &self.row[start..n];
-                        let [ox, oy, oz] = &store.offset;
-                        let out = (self.x[start..n].iter_mut())
-                            .zip(&mut self.y[start..n])
-                            .zip(&mut self.z[start..n])
-                            .zip(&mut self.id[start..n]);
-                        for (&i, (((x, y), z), id)) in rows.iter().zip(out) {
-                            let i = i as usize;
-                            *x = at[0] + ox[i] as f64;
-                            *y = at[1] + oy[i] as f64;
-                            *z = at[2] + oz[i] as f64;
-                            *id = id0.wrapping_add(i as u64);
+                        self.x[e] = at[0] + store.offset[0][i] as f64;
+                        self.y[e] = at[1] + store.offset[1][i] as f64;
+                        self.z[e] = at[2] + store.offset[2][i] as f64;
+                        let key = first_key + (run.first + k) as u64;
+                        self.id[e] = particle_id(key, (i - firsts[k]) as u64);
+                    }
+                    if let Some(v) = per_particle {
+                        for e in start..n {
+                            self.r[e] = v.get(self.row[e] as usize);
                         }
-                        if let Some(v) = per_particle {
-                            for (r, &i) in self.r[start..n].iter_mut().zip(rows) {
-                                *r = v.get(i as usize);
-                            }
-                        }
-                        if (oa, ob, run.centre) == (0, 0, Some(k)) {
-                            self.centre = start..n;
-                        }
+                    }
+                    if let (0, 0, Some(k)) = (oa, ob, run.centre) {
+                        let ends = [bounds[0], bounds[1], rows.end];
+                        let entries = &self.row[start..n];
+                        let lo = entries.partition_point(|&i| (i as usize) < firsts[k]);
+                        let hi = entries.partition_point(|&i| (i as usize) < ends[k]);
+                        self.centre = start + lo..start + hi;
                     }
                 }
             }
@@ -301,21 +279,13 @@ impl Neighbourhood {
         let n = match radius {
             CandidateRadii::Uniform(r) => {
                 let lim = (2.0 - reach.threshold) * r;
-                #[cfg(target_arch = "x86_64")]
-                if reach.avx2 {
-                    // SAFETY: the CPU has AVX2.
-                    unsafe { self.scan_uniform_avx2(e, reach.step, lim * lim) }
-                } else {
-                    self.scan_for(reach, e, |_, _| lim * lim)
-                }
-                #[cfg(not(target_arch = "x86_64"))]
-                self.scan_for(reach, e, |_, _| lim * lim)
+                self.scan(e, reach.step, |_, _| lim * lim)
             }
             CandidateRadii::Coded { .. } => {
                 let t = reach.threshold;
                 let ri = self.r[e];
                 let r = std::mem::take(&mut self.r);
-                let n = self.scan_for(reach, e, |j, _| {
+                let n = self.scan(e, reach.step, |j, _| {
                     let rj = r[j];
                     let lim = ri + rj - t * ri.min(rj);
                     lim * lim
@@ -335,80 +305,6 @@ impl Neighbourhood {
     #[inline]
     pub fn level_scratch(&mut self) -> (&mut Vec<(usize, usize)>, &mut Vec<u32>) {
         (&mut self.level_runs, &mut self.level_hits)
-    }
-
-    /// [`Neighbourhood::scan`], compiled for AVX2 when `reach` says the CPU
-    /// has it.
-    #[inline(always)]
-    fn scan_for(&mut self, reach: &Reach, e: usize, limit2: impl Fn(usize, usize) -> f64) -> usize {
-        #[cfg(target_arch = "x86_64")]
-        if reach.avx2 {
-            // SAFETY: the CPU has AVX2.
-            return unsafe { self.scan_avx2(e, reach.step, limit2) };
-        }
-        self.scan(e, reach.step, limit2)
-    }
-
-    /// [`Neighbourhood::scan`] compiled for AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn scan_avx2(
-        &mut self,
-        e: usize,
-        step: [f64; 3],
-        limit2: impl Fn(usize, usize) -> f64,
-    ) -> usize {
-        self.scan(e, step, limit2)
-    }
-
-    /// Writes the entries of block `base` set in `mask` (entry `e` aside)
-    /// to `hits` from `count` on, and returns the new count.
-    #[inline(always)]
-    fn take_hits(&mut self, mut count: usize, e: usize, base: usize, mut mask: u32) -> usize {
-        if (base..base + BLOCK).contains(&e) {
-            mask &= !(1 << (e - base));
-        }
-        while mask != 0 {
-            let k = mask.trailing_zeros() as usize;
-            self.hits[count] = (base + k) as u32;
-            count += 1;
-            mask &= mask - 1;
-        }
-        count
-    }
-
-    /// [`Neighbourhood::scan`] of one radius (the squared limit `lim2`) in
-    /// AVX2 lanes, four entries at a time: the same operations in the same
-    /// order as the portable test, so the same bits.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn scan_uniform_avx2(&mut self, e: usize, step: [f64; 3], lim2: f64) -> usize {
-        use std::arch::x86_64::*;
-        let n = self.len;
-        let padded = n.div_ceil(BLOCK) * BLOCK;
-        let centre = [self.x[e], self.y[e], self.z[e]].map(|c| _mm256_set1_pd(c));
-        let steps = step.map(|s| _mm256_set1_pd(s));
-        let lim = _mm256_set1_pd(lim2);
-        let mut count = 0;
-        for base in (0..padded).step_by(BLOCK) {
-            let mut mask = 0u32;
-            for half in 0..2 {
-                let at = base + 4 * half;
-                let d = [&self.x, &self.y, &self.z].map(|v| &v[at..at + 4]);
-                let mut sq = [_mm256_setzero_pd(); 3];
-                for k in 0..3 {
-                    // SAFETY: `d[k]` holds four f64.
-                    let v = unsafe { _mm256_loadu_pd(d[k].as_ptr()) };
-                    let dk = _mm256_mul_pd(_mm256_sub_pd(v, centre[k]), steps[k]);
-                    sq[k] = _mm256_mul_pd(dk, dk);
-                }
-                let d2 = _mm256_add_pd(_mm256_add_pd(sq[0], sq[1]), sq[2]);
-                let below = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, lim);
-                mask |= (_mm256_movemask_pd(below) as u32) << (4 * half);
-            }
-            count = self.take_hits(count, e, base, mask);
-        }
-        count
     }
 
     /// Writes the entries within `limit2(j, e)` (squared distance) of entry
@@ -433,7 +329,15 @@ impl Neighbourhood {
                 let d2 = dx * dx + dy * dy + dz * dz;
                 mask |= ((d2 < limit2(base + k, e)) as u32) << k;
             }
-            count = self.take_hits(count, e, base, mask);
+            if (base..base + BLOCK).contains(&e) {
+                mask &= !(1 << (e - base));
+            }
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                self.hits[count] = (base + k) as u32;
+                count += 1;
+                mask &= mask - 1;
+            }
         }
         debug_assert!(count <= n);
         count
