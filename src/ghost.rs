@@ -199,6 +199,8 @@ pub fn rebuild_halo(plan: &Plan, comm: &dyn Comm, particles: &mut Particles) {
 fn splice<T: Copy + Default>(column: &mut Vec<T>, owned: &Range<usize>, lower: &[T], upper: &[T]) {
     let len = lower.len() + owned.len() + upper.len();
     if len > column.len() {
+        // Exactly: an amortised growth would double a column's capacity.
+        column.reserve_exact(len - column.len());
         column.resize(len, T::default());
     }
     column.copy_within(owned.clone(), lower.len());
