@@ -88,3 +88,19 @@ pub fn try_filled<T: Clone>(n: usize, value: T, what: &str) -> Result<Vec<T>> {
     v.resize(n, value);
     Ok(v)
 }
+
+/// Resizes `v` to `n` in place, filling new room with `value`; grows its
+/// capacity exactly (an amortised growth would double a large column), or
+/// [`Error::OutOfMemory`] naming `what`. Keeps the allocation when `n` fits
+/// it, so a buffer reused across passes costs no fresh pages.
+pub fn try_resize<T: Clone>(v: &mut Vec<T>, n: usize, value: T, what: &str) -> Result<()> {
+    if n > v.capacity() {
+        v.try_reserve_exact(n - v.len())
+            .map_err(|_| Error::OutOfMemory {
+                what: what.to_string(),
+                bytes: n as f64 * std::mem::size_of::<T>() as f64,
+            })?;
+    }
+    v.resize(n, value);
+    Ok(())
+}

@@ -2,11 +2,14 @@
 //! cells sorted by id (the order neighbour sums run in); a particle whose new
 //! plane another rank owns migrates to that neighbour (steps and skin are far
 //! below a plane, so it is always the next rank), then the halos are rebuilt.
-//! The new store is built one column at a time (the peak is the old store,
-//! one new column and the sort's two indices: [`super::bytes_per_sphere`]).
+//! The new store is built one column at a time in a scratch, the candidate
+//! lists' buffer (their entries are stale once the order changes), and
+//! copied over the old column resized in place: a re-bin allocates nothing
+//! when the lists exist, so it costs no fresh pages and no more than an
+//! iteration's peak ([`super::bytes_per_sphere`]).
 //! A resumed checkpoint's store is taken up as it is binned ([`adopt`]).
 
-use super::{alloc, Work};
+use super::{together, Work};
 use crate::comm::{Comm, NeighbourMessages};
 use crate::ghost::{self, Wire};
 use crate::particles::{Particles, Radii};
@@ -69,10 +72,9 @@ pub(super) fn rebin(
     particles: &mut Particles,
     work: &mut Work,
 ) -> crate::Result<()> {
-    // The single-precision columns are derived; the next force pass
-    // rebuilds them (they are not part of the re-bin's peak).
-    work.single.clear();
-    work.lists.clear();
+    // The lists end here; their buffer is the re-bin's scratch, and the
+    // single-precision columns keep their memory for the next force pass.
+    let mut arena = work.lists.take_buffer();
     work.wide.clear();
     let grid = &plan.grid;
     let slab = grid.slab_axis();
@@ -103,19 +105,28 @@ pub(super) fn rebin(
             panic!("relax: a particle moved more than one cell plane between re-bins")
         }
     };
-    // Destination of every owned particle: a local cell, or a neighbour.
+    // Destination of every owned particle (a local cell, or a neighbour),
+    // in the last `n` slots of the scratch.
     const LOWER: u32 = u32::MAX - 1;
     const UPPER: u32 = u32::MAX;
     let n = work.vel.len();
-    let dest: Vec<u32> = (0..n)
-        .into_par_iter()
-        .with_min_len(4096)
-        .map(|k| match destination(&work.pos[o + k]) {
-            Destination::Cell(c) => c,
-            Destination::Lower => LOWER,
-            Destination::Upper => UPPER,
-        })
-        .collect();
+    grow(comm, &mut arena, n.div_ceil(2), None)?;
+    let dest_at = |arena: &Vec<u64>| 2 * arena.len() - n;
+    {
+        let at = dest_at(&arena);
+        let slots: &mut [u32] = bytemuck::cast_slice_mut(&mut arena[..]);
+        slots[at..]
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(k, d)| {
+                *d = match destination(&work.pos[o + k]) {
+                    Destination::Cell(c) => c,
+                    Destination::Lower => LOWER,
+                    Destination::Upper => UPPER,
+                }
+            });
+    }
     let record = |k: usize| Record {
         id: particles.id[o + k],
         pos: work.pos[o + k],
@@ -123,39 +134,46 @@ pub(super) fn rebin(
         r: particles.r(o + k),
     };
     let mut arrived: Vec<(u32, Record)> = Vec::new();
-    if plan.lower_rank.is_some() || plan.upper_rank.is_some() {
-        let mut outgoing = NeighbourMessages::default();
-        for (k, &d) in dest.iter().enumerate() {
-            match d {
-                LOWER => record(k).put(per_particle, &mut outgoing.lower),
-                UPPER => record(k).put(per_particle, &mut outgoing.upper),
-                _ => {}
-            }
-        }
-        let received = comm.exchange_with_neighbours(plan.lower_rank, plan.upper_rank, outgoing);
-        let size = Record::size(per_particle);
-        for bytes in [&received.lower, &received.upper] {
-            for chunk in bytes.chunks_exact(size) {
-                let rec = Record::get(chunk, per_particle, uniform.unwrap_or(0.0));
-                match destination(&rec.pos) {
-                    Destination::Cell(c) => arrived.push((c, rec)),
-                    _ => panic!("relax: a migrated particle does not belong to its new rank"),
+    {
+        let dest = &bytemuck::cast_slice::<u64, u32>(&arena)[dest_at(&arena)..];
+        if plan.lower_rank.is_some() || plan.upper_rank.is_some() {
+            let mut outgoing = NeighbourMessages::default();
+            for (k, &d) in dest.iter().enumerate() {
+                match d {
+                    LOWER => record(k).put(per_particle, &mut outgoing.lower),
+                    UPPER => record(k).put(per_particle, &mut outgoing.upper),
+                    _ => {}
                 }
             }
+            let received =
+                comm.exchange_with_neighbours(plan.lower_rank, plan.upper_rank, outgoing);
+            let size = Record::size(per_particle);
+            for bytes in [&received.lower, &received.upper] {
+                for chunk in bytes.chunks_exact(size) {
+                    let rec = Record::get(chunk, per_particle, uniform.unwrap_or(0.0));
+                    match destination(&rec.pos) {
+                        Destination::Cell(c) => arrived.push((c, rec)),
+                        _ => panic!("relax: a migrated particle does not belong to its new rank"),
+                    }
+                }
+            }
+        } else {
+            assert!(
+                dest.iter().all(|&d| d < LOWER),
+                "a lone rank owns every plane"
+            );
         }
-    } else {
-        assert!(
-            dest.iter().all(|&d| d < LOWER),
-            "a lone rank owns every plane"
-        );
     }
 
     // Counting sort by cell (sources: owned `k < n`, arrived `n + m`), then
-    // by id within each cell.
+    // by id within each cell, into the front of the scratch.
     let cells = plan.local_cells();
     let mut start = vec![0u32; cells + 1];
-    for &d in dest.iter().filter(|&&d| d < LOWER) {
-        start[d as usize + 1] += 1;
+    {
+        let dest = &bytemuck::cast_slice::<u64, u32>(&arena)[dest_at(&arena)..];
+        for &d in dest.iter().filter(|&&d| d < LOWER) {
+            start[d as usize + 1] += 1;
+        }
     }
     for (c, _) in &arrived {
         start[*c as usize + 1] += 1;
@@ -164,23 +182,33 @@ pub(super) fn rebin(
         start[c + 1] += start[c];
     }
     let total = start[cells] as usize;
-    let mut order = vec![0u32; total];
-    let mut next = start.clone();
-    let sources = dest
-        .iter()
-        .enumerate()
-        .filter(|(_, &d)| d < LOWER)
-        .map(|(k, &d)| (d, k as u32))
-        .chain(
-            arrived
-                .iter()
-                .enumerate()
-                .map(|(m, (c, _))| (*c, (n + m) as u32)),
-        );
-    for (c, src) in sources {
-        order[next[c as usize] as usize] = src;
-        next[c as usize] += 1;
+    // The order and the destinations apart, then the order and three words
+    // per particle for the columns (see [`grow`]).
+    let words = (total + n).div_ceil(2).max(total.div_ceil(2) + 3 * total);
+    grow(comm, &mut arena, words, Some(n))?;
+    let at = dest_at(&arena);
+    {
+        let slots: &mut [u32] = bytemuck::cast_slice_mut(&mut arena[..]);
+        let (order, dest) = slots.split_at_mut(at);
+        let mut next = start.clone();
+        let sources = dest
+            .iter()
+            .enumerate()
+            .filter(|(_, &d)| d < LOWER)
+            .map(|(k, &d)| (d, k as u32))
+            .chain(
+                arrived
+                    .iter()
+                    .enumerate()
+                    .map(|(m, (c, _))| (*c, (n + m) as u32)),
+            );
+        for (c, src) in sources {
+            order[next[c as usize] as usize] = src;
+            next[c as usize] += 1;
+        }
     }
+    let (order_words, scratch) = arena.split_at_mut(total.div_ceil(2));
+    let order = &mut bytemuck::cast_slice_mut::<u64, u32>(order_words)[..total];
     let id_of = |src: u32| {
         let src = src as usize;
         if src < n {
@@ -195,68 +223,102 @@ pub(super) fn rebin(
             cell.sort_unstable_by_key(|&src| id_of(src));
         }
     }
-    drop(dest);
-    // Every column of the new store, one at a time (collective: all ranks
-    // get the memory or all fail).
-    let mut new_pos = alloc::<[f64; 3]>(comm, total, "centres")?;
-    order
-        .par_iter()
-        .with_min_len(4096)
-        .map(|&src| {
-            let src = src as usize;
-            if src < n {
-                work.pos[o + src]
-            } else {
-                arrived[src - n].1.pos
-            }
-        })
-        .collect_into_vec(&mut new_pos);
-    let mut store = Particles::empty(cells, uniform);
-    store.cell_start = start;
-    store.position = new_pos;
-    // The old centres (and halo) are no longer needed.
-    work.pos = Vec::new();
-    let mut id = alloc::<u64>(comm, total, "ids")?;
-    order
-        .par_iter()
-        .with_min_len(4096)
-        .map(|&src| id_of(src))
-        .collect_into_vec(&mut id);
-    if let Radii::PerParticle(v) = &particles.radius {
-        let mut r = alloc::<f64>(comm, total, "radii")?;
-        order
-            .par_iter()
-            .with_min_len(4096)
-            .map(|&src| {
-                let src = src as usize;
-                if src < n {
-                    v[o + src]
-                } else {
-                    arrived[src - n].1.r
-                }
-            })
-            .collect_into_vec(&mut r);
-        store.radius = Radii::PerParticle(r);
+    let order: &[u32] = order;
+    // Every column of the new store, one at a time: gathered into the
+    // scratch, then copied over the old column, resized in place.
+    let scratch = &mut scratch[..3 * total];
+    let pick = |src: u32| -> Result<usize, usize> {
+        let src = src as usize;
+        if src < n {
+            Ok(src)
+        } else {
+            Err(src - n)
+        }
+    };
+    {
+        let new: &mut [[f64; 3]] = bytemuck::cast_slice_mut(&mut scratch[..]);
+        gather(order, new, |src| match pick(src) {
+            Ok(k) => work.pos[o + k],
+            Err(m) => arrived[m].1.pos,
+        });
+        put(comm, &mut work.pos, new, "centres")?;
     }
-    store.id = id;
-    let mut vel = alloc::<[f32; 3]>(comm, total, "velocities")?;
-    order
-        .par_iter()
-        .with_min_len(4096)
-        .map(|&src| {
-            let src = src as usize;
-            if src < n {
-                work.vel[src]
-            } else {
-                arrived[src - n].1.vel
-            }
-        })
-        .collect_into_vec(&mut vel);
-    drop(order);
-    work.vel = Vec::new();
-    work.force = Vec::new();
-    *particles = store;
+    {
+        let new: &mut [u64] = &mut scratch[..total];
+        gather(order, new, id_of);
+        put(comm, &mut particles.id, new, "ids")?;
+    }
+    if let Radii::PerParticle(v) = &mut particles.radius {
+        let new: &mut [f64] = bytemuck::cast_slice_mut(&mut scratch[..total]);
+        gather(order, new, |src| match pick(src) {
+            Ok(k) => v[o + k],
+            Err(m) => arrived[m].1.r,
+        });
+        put(comm, v, new, "radii")?;
+    }
+    {
+        let floats: &mut [f32] = bytemuck::cast_slice_mut(&mut scratch[..]);
+        let new: &mut [[f32; 3]] = bytemuck::cast_slice_mut(&mut floats[..3 * total]);
+        gather(order, new, |src| match pick(src) {
+            Ok(k) => work.vel[k],
+            Err(m) => arrived[m].1.vel,
+        });
+        put(comm, &mut work.vel, new, "velocities")?;
+    }
+    work.lists.give_buffer(arena);
+    particles.position = std::mem::take(&mut work.pos);
+    particles.cell_start = start;
+    let vel = std::mem::take(&mut work.vel);
     settle(plan, comm, particles, vel, work)
+}
+
+/// Makes the re-bin's scratch at least `words` long (on every rank, or an
+/// error on all), keeping the `Some(n)` destinations at its end.
+fn grow(
+    comm: &dyn Comm,
+    arena: &mut Vec<u64>,
+    words: usize,
+    dest: Option<usize>,
+) -> crate::Result<()> {
+    let old = 2 * arena.len();
+    let short = arena.len() < words;
+    let grown = if short {
+        crate::error::try_resize(arena, words, 0, "relaxation (re-bin scratch)")
+    } else {
+        Ok(())
+    };
+    together(comm, grown)?;
+    if let (true, Some(n)) = (short, dest) {
+        let slots: &mut [u32] = bytemuck::cast_slice_mut(&mut arena[..]);
+        let end = slots.len();
+        slots.copy_within(old - n..old, end - n);
+    }
+    Ok(())
+}
+
+/// `out[k] = value(order[k])`, in parallel.
+fn gather<T: Send>(order: &[u32], out: &mut [T], value: impl Fn(u32) -> T + Sync) {
+    out.par_iter_mut()
+        .zip(order.par_iter())
+        .with_min_len(4096)
+        .for_each(|(v, &src)| *v = value(src));
+}
+
+/// Puts the new column `new` over `column`, resized in place (on every rank,
+/// or an error on all).
+fn put<T: Copy + Default>(
+    comm: &dyn Comm,
+    column: &mut Vec<T>,
+    new: &[T],
+    what: &str,
+) -> crate::Result<()> {
+    let what = format!("relaxation ({what})");
+    together(
+        comm,
+        crate::error::try_resize(column, new.len(), T::default(), &what),
+    )?;
+    column.copy_from_slice(new);
+    Ok(())
 }
 
 /// Takes up `store` (this rank's owned particles binned in its cells, no
@@ -289,9 +351,11 @@ fn settle(
     work.owned = particles.owned(plan);
     work.pos = std::mem::take(&mut particles.position);
     work.vel = vel;
-    work.force = super::together(
+    // Zero forces, in the same memory.
+    work.force.clear();
+    let n = work.vel.len();
+    together(
         comm,
-        super::try_filled(work.vel.len(), [0.0f32; 3], "forces"),
-    )?;
-    Ok(())
+        crate::error::try_resize(&mut work.force, n, [0.0f32; 3], "relaxation (forces)"),
+    )
 }

@@ -255,9 +255,10 @@ struct Work {
     /// Forces on the owned particles.
     force: Vec<[f32; 3]>,
     /// Single-precision centres of every held particle (the force
-    /// kernel's prefilter; rebuilt by every force pass, freed at a re-bin).
+    /// kernel's prefilter; rebuilt in place by every force pass).
     single: forces::Single,
-    /// The kernel's candidate lists (owned particles; freed at a re-bin).
+    /// The kernel's candidate lists (owned particles; ended at a re-bin,
+    /// which uses their buffer as its scratch).
     lists: forces::Lists,
     /// The levels of cells of a wide size distribution (`None`: the
     /// single grid), the same on every rank.
@@ -289,7 +290,9 @@ impl Work {
 /// bytes per sphere above the process's base for 6e5 and 1e6 monodisperse
 /// spheres before the candidate lists). The peak is the larger of a
 /// re-binning (the store's centres, ids and radii, velocities and forces,
-/// the new copy of the centres and the sort's order) and an iteration (the
+/// and a scratch of 28 bytes for the sort's order and one new column: the
+/// candidate lists' buffer when there are lists, which then costs nothing
+/// more) and an iteration (the
 /// store, velocities and forces, and either the single-precision columns
 /// and the candidate lists at their budget, or, for a wide distribution on
 /// levels of cells, the index, its single-precision columns and the lists). `mono`: one
@@ -340,17 +343,6 @@ fn together<T>(comm: &dyn Comm, r: crate::Result<T>) -> crate::Result<T> {
         }),
         r => r,
     }
-}
-
-/// [`try_with_capacity`] on every rank, failing on all if on one.
-/// Collective.
-fn alloc<T>(comm: &dyn Comm, n: usize, what: &str) -> crate::Result<Vec<T>> {
-    together(comm, try_with_capacity(n, what))
-}
-
-/// An empty vector with room for `n`, or an error naming `what`.
-fn try_with_capacity<T>(n: usize, what: &str) -> crate::Result<Vec<T>> {
-    crate::error::try_with_capacity(n, &format!("relaxation ({what})"))
 }
 
 /// Relaxes `particles` (owned particles and, on several ranks, their halo

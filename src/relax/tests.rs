@@ -5,6 +5,7 @@
 use super::*;
 use crate::comm::Local;
 use crate::delete::{state, to_target};
+use crate::error::try_resize;
 use crate::grid::CellGrid;
 use crate::insert::{insert, InsertParams};
 use crate::measure;
@@ -322,7 +323,14 @@ fn wrap_lands_in_the_half_open_box() {
 #[test]
 fn an_allocation_that_fails_is_a_typed_one_line_error() {
     // More than any address space: `try_reserve` fails, nothing aborts.
-    let err = try_with_capacity::<[f64; 3]>(usize::MAX / 64, "centres").unwrap_err();
+    let mut centres: Vec<[f64; 3]> = Vec::new();
+    let err = try_resize(
+        &mut centres,
+        usize::MAX / 64,
+        [0.0; 3],
+        "relaxation (centres)",
+    )
+    .unwrap_err();
     assert!(matches!(err, crate::Error::OutOfMemory { .. }), "{err}");
     assert_eq!(err.exit_code(), 1);
     let text = err.to_string();
@@ -331,8 +339,9 @@ fn an_allocation_that_fails_is_a_typed_one_line_error() {
     let err = try_filled(usize::MAX / 16, [0.0f32; 3], "forces").unwrap_err();
     assert!(err.to_string().contains("forces"), "{err}");
     // On one process `together` passes results through.
-    assert!(together(&Local, try_with_capacity::<u64>(4, "ids")).is_ok());
-    assert!(together(&Local, try_with_capacity::<u64>(usize::MAX / 8, "ids")).is_err());
+    let ids = |n: usize| try_resize(&mut Vec::<u64>::new(), n, 0, "relaxation (ids)");
+    assert!(together(&Local, ids(4)).is_ok());
+    assert!(together(&Local, ids(usize::MAX / 8)).is_err());
 }
 
 #[test]
@@ -340,8 +349,8 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     // An iteration's peak: store (centre, id), velocity and force (f32),
     // single-precision centres, candidate lists at their budget (11
     // entries of 4 bytes and a 2-byte count), slack; a radius column (and
-    // its single-precision copy) when they vary. A re-binning's (the new
-    // centres and the order instead of the lists) is lower.
+    // its single-precision copy) when they vary. A re-binning's is the
+    // same: its order and new columns live in the lists' buffer.
     assert_eq!(bytes_per_sphere(true, false), 126.0);
     assert_eq!(bytes_per_sphere(false, false), 138.0);
     // On levels of cells: the store, velocity and force, the index (order,

@@ -87,14 +87,9 @@ impl Single {
         let n = order.map_or(pos.len(), <[u32]>::len);
         let at = |k: usize| order.map_or(k, |o| o[k] as usize);
         let fill = |out: &mut Vec<f32>, f: &(dyn Fn(usize) -> f32 + Sync)| -> crate::Result<()> {
-            if out.len() != n + 8 {
-                *out = Vec::new();
-                *out = crate::error::try_filled(
-                    n + 8,
-                    FAR32,
-                    "relaxation (single-precision centres)",
-                )?;
-            }
+            // In place: the columns keep their memory across re-bins.
+            crate::error::try_resize(out, n + 8, FAR32, "relaxation (single-precision centres)")?;
+            out[n..].fill(FAR32);
             out[..n]
                 .par_iter_mut()
                 .enumerate()

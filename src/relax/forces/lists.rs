@@ -54,8 +54,10 @@ pub(super) fn row_room(members: usize) -> usize {
 /// parallel) and one count per owned particle.
 #[derive(Clone, Default)]
 pub(crate) struct Lists {
-    /// The candidates, particle after particle within each row's stretch.
-    pub(super) entries: Vec<u32>,
+    /// The candidates (u32, two per word), particle after particle within
+    /// each row's stretch. Words, so that a re-bin can use the buffer as
+    /// its scratch ([`Lists::take_buffer`]).
+    pub(super) entries: Vec<u64>,
     /// Candidates per owned particle, in store order.
     pub(super) counts: Vec<u16>,
     /// The lists hold every candidate within `(1 + SKIN)` contacts of the
@@ -102,19 +104,32 @@ impl Lists {
         total as f64 / self.counts.len().max(1) as f64
     }
 
-    /// Room for a build: `entries` slots and `owned` counts (allocated once
-    /// between re-bins). Fallible.
+    /// Room for a build: at least `entries` slots and `owned` counts (the
+    /// buffers are kept and grown exactly, so a build after a re-bin costs
+    /// no fresh pages). Fallible.
     pub(super) fn prepare(&mut self, entries: usize, owned: usize) -> crate::Result<()> {
+        const WHAT: &str = "relaxation (candidate lists)";
         self.valid = false;
-        if self.entries.len() != entries {
-            self.entries = Vec::new();
-            self.entries = crate::error::try_filled(entries, 0u32, "relaxation (candidate lists)")?;
+        let words = entries.div_ceil(2);
+        if self.entries.len() < words {
+            crate::error::try_resize(&mut self.entries, words, 0, WHAT)?;
         }
-        if self.counts.len() != owned {
-            self.counts = Vec::new();
-            self.counts = crate::error::try_filled(owned, 0u16, "relaxation (candidate lists)")?;
-        }
-        Ok(())
+        crate::error::try_resize(&mut self.counts, owned, 0, WHAT)
+    }
+
+    /// Ends the lists (a re-bin: the store order changes) and lends their
+    /// entry buffer, its words stale, to the caller.
+    pub(crate) fn take_buffer(&mut self) -> Vec<u64> {
+        let words = std::mem::take(&mut self.entries);
+        let counts = std::mem::take(&mut self.counts);
+        self.clear();
+        self.counts = counts;
+        words
+    }
+
+    /// Takes back a buffer (any contents) for the next build.
+    pub(crate) fn give_buffer(&mut self, words: Vec<u64>) {
+        self.entries = words;
     }
 
     /// Whether the lists may replace the prefilter for `law`: built at its

@@ -232,7 +232,7 @@ fn forces_with<const MONO: bool>(
     let mut stretches: Vec<(&mut [u32], &mut [u16])> = Vec::with_capacity(items.len());
     {
         let with_lists = mode != Mode::Plain;
-        let mut entries: &mut [u32] = &mut work.lists.entries;
+        let mut entries: &mut [u32] = bytemuck::cast_slice_mut(&mut work.lists.entries[..]);
         let mut counts: &mut [u16] = &mut work.lists.counts;
         for (_, members) in &items {
             let (e, c) = if with_lists {
