@@ -167,8 +167,15 @@ pub(super) fn rebin(
 
     // Counting sort by cell (sources: owned `k < n`, arrived `n + m`), then
     // by id within each cell, into the front of the scratch.
+    // The new rows in the old store's row array (the re-bin reads the old
+    // store by owned range only), so the re-bin allocates no cell array.
     let cells = plan.local_cells();
-    let mut start = vec![0u32; cells + 1];
+    let mut start = std::mem::take(&mut particles.cell_start);
+    start.clear();
+    together(
+        comm,
+        crate::error::try_resize(&mut start, cells + 1, 0, "relaxation (cell rows)"),
+    )?;
     {
         let dest = &bytemuck::cast_slice::<u64, u32>(&arena)[dest_at(&arena)..];
         for &d in dest.iter().filter(|&&d| d < LOWER) {
@@ -190,7 +197,6 @@ pub(super) fn rebin(
     {
         let slots: &mut [u32] = bytemuck::cast_slice_mut(&mut arena[..]);
         let (order, dest) = slots.split_at_mut(at);
-        let mut next = start.clone();
         let sources = dest
             .iter()
             .enumerate()
@@ -202,10 +208,14 @@ pub(super) fn rebin(
                     .enumerate()
                     .map(|(m, (c, _))| (*c, (n + m) as u32)),
             );
+        // Each cell's start as its cursor: it ends at the next cell's
+        // start, and the array is shifted back by one cell after.
         for (c, src) in sources {
-            order[next[c as usize] as usize] = src;
-            next[c as usize] += 1;
+            order[start[c as usize] as usize] = src;
+            start[c as usize] += 1;
         }
+        start.copy_within(0..cells, 1);
+        start[0] = 0;
     }
     let (order_words, scratch) = arena.split_at_mut(total.div_ceil(2));
     let order = &mut bytemuck::cast_slice_mut::<u64, u32>(order_words)[..total];
