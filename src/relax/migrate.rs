@@ -56,6 +56,12 @@ impl Record {
     }
 }
 
+/// Where a row of the new store comes from: an owned particle or an arrival.
+enum Source {
+    Owned(usize),
+    Arrived(usize),
+}
+
 /// Where an owned particle goes: a local owned cell, or a neighbour rank.
 enum Destination {
     Cell(u32),
@@ -166,9 +172,9 @@ pub(super) fn rebin(
     }
 
     // Counting sort by cell (sources: owned `k < n`, arrived `n + m`), then
-    // by id within each cell, into the front of the scratch.
-    // The new rows in the old store's row array (the re-bin reads the old
-    // store by owned range only), so the re-bin allocates no cell array.
+    // by id within each cell, into the front of the scratch. The new rows
+    // go in the old store's row array (the re-bin reads the old store by
+    // owned range only), so no cell array is allocated.
     let cells = plan.local_cells();
     let mut start = std::mem::take(&mut particles.cell_start);
     start.clear();
@@ -219,13 +225,18 @@ pub(super) fn rebin(
     }
     let (order_words, scratch) = arena.split_at_mut(total.div_ceil(2));
     let order = &mut bytemuck::cast_slice_mut::<u64, u32>(order_words)[..total];
-    let id_of = |src: u32| {
+    // A source below `n` is owned particle `k`, else arrival `src - n`.
+    let source = |src: u32| -> Source {
         let src = src as usize;
         if src < n {
-            particles.id[o + src]
+            Source::Owned(src)
         } else {
-            arrived[src - n].1.id
+            Source::Arrived(src - n)
         }
+    };
+    let id_of = |src: u32| match source(src) {
+        Source::Owned(k) => particles.id[o + k],
+        Source::Arrived(m) => arrived[m].1.id,
     };
     for c in 0..cells {
         let cell = &mut order[start[c] as usize..start[c + 1] as usize];
@@ -237,19 +248,11 @@ pub(super) fn rebin(
     // Every column of the new store, one at a time: gathered into the
     // scratch, then copied over the old column, resized in place.
     let scratch = &mut scratch[..3 * total];
-    let pick = |src: u32| -> Result<usize, usize> {
-        let src = src as usize;
-        if src < n {
-            Ok(src)
-        } else {
-            Err(src - n)
-        }
-    };
     {
         let new: &mut [[f64; 3]] = bytemuck::cast_slice_mut(&mut scratch[..]);
-        gather(order, new, |src| match pick(src) {
-            Ok(k) => work.pos[o + k],
-            Err(m) => arrived[m].1.pos,
+        gather(order, new, |src| match source(src) {
+            Source::Owned(k) => work.pos[o + k],
+            Source::Arrived(m) => arrived[m].1.pos,
         });
         put(comm, &mut work.pos, new, "centres")?;
     }
@@ -260,18 +263,18 @@ pub(super) fn rebin(
     }
     if let Radii::PerParticle(v) = &mut particles.radius {
         let new: &mut [f64] = bytemuck::cast_slice_mut(&mut scratch[..total]);
-        gather(order, new, |src| match pick(src) {
-            Ok(k) => v[o + k],
-            Err(m) => arrived[m].1.r,
+        gather(order, new, |src| match source(src) {
+            Source::Owned(k) => v[o + k],
+            Source::Arrived(m) => arrived[m].1.r,
         });
         put(comm, v, new, "radii")?;
     }
     {
         let floats: &mut [f32] = bytemuck::cast_slice_mut(&mut scratch[..]);
         let new: &mut [[f32; 3]] = bytemuck::cast_slice_mut(&mut floats[..3 * total]);
-        gather(order, new, |src| match pick(src) {
-            Ok(k) => work.vel[k],
-            Err(m) => arrived[m].1.vel,
+        gather(order, new, |src| match source(src) {
+            Source::Owned(k) => work.vel[k],
+            Source::Arrived(m) => arrived[m].1.vel,
         });
         put(comm, &mut work.vel, new, "velocities")?;
     }
