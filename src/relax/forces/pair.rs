@@ -273,8 +273,11 @@ impl PairLaw {
         // adding either to a sum that started at `+0` changes no bit.
         let skip_far = self.inflate >= 1.0 + 1e-9;
         let mut acc = [0.0f64; 3];
-        let mut nearest = f64::INFINITY;
-        let mut worst = 0.0f64;
+        // The order-free figures stay in vectors (a minimum, a maximum, a
+        // count and an any: the same values whatever the lane order); only
+        // the force is summed lane by lane, in order.
+        let mut nearest_v = _mm256_set1_pd(f64::INFINITY);
+        let mut worst_v = zero_v;
         let mut ends = 0u64;
         let mut zero = false;
         for group in hits.chunks(4) {
@@ -315,12 +318,14 @@ impl PairLaw {
             } else {
                 _mm256_mul_pd(sum, inflate)
             };
+            let valid = VALID[m];
             let inside = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(contact, contact));
+            let pushing = _mm256_movemask_pd(_mm256_and_pd(inside, valid));
             // No lane within the inflated contact: every term is an exact
             // zero, no lane overlaps, none is coincident, and none is the
             // nearest that matters (see `skip_far`), so the group changes
             // no bit and is skipped (most groups, late in a descent).
-            if skip_far && _mm256_movemask_pd(_mm256_and_pd(inside, VALID[m])) == 0 {
+            if skip_far && pushing == 0 {
                 continue;
             }
             let dist = _mm256_sqrt_pd(d2);
@@ -333,34 +338,38 @@ impl PairLaw {
             }
             let s = _mm256_and_pd(inside, s);
             let f = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
-            let mut out = [[0.0f64; 4]; 6];
+            let mut out = [[0.0f64; 4]; 3];
             for k in 0..3 {
                 _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
             }
-            _mm256_storeu_pd(out[3].as_mut_ptr(), d2);
-            _mm256_storeu_pd(out[4].as_mut_ptr(), dist);
-            if !MONO {
+            // In lane order; a lane beyond the contact adds an exact zero.
+            let [fx, fy, fz] = out;
+            for ((x, y), z) in fx.iter().zip(&fy).zip(&fz).take(m) {
+                acc[0] += x;
+                acc[1] += y;
+                acc[2] += z;
+            }
+            zero |= _mm256_movemask_pd(_mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_EQ_OQ>(d2, zero_v),
+                valid,
+            )) != 0;
+            if MONO {
+                let far = _mm256_set1_pd(f64::INFINITY);
+                nearest_v = _mm256_min_pd(nearest_v, _mm256_blendv_pd(far, dist, valid));
+            } else {
                 let w = _mm256_div_pd(_mm256_sub_pd(sum, dist), _mm256_min_pd(rif, rj));
-                _mm256_storeu_pd(out[5].as_mut_ptr(), w);
+                worst_v = _mm256_max_pd(worst_v, _mm256_and_pd(valid, w));
             }
-            let sums = {
-                let mut t = [0.0f64; 4];
-                _mm256_storeu_pd(t.as_mut_ptr(), sum);
-                t
-            };
-            for l in 0..m {
-                acc[0] += out[0][l];
-                acc[1] += out[1][l];
-                acc[2] += out[2][l];
-                zero |= out[3][l] == 0.0;
-                if MONO {
-                    nearest = nearest.min(out[4][l]);
-                } else {
-                    worst = worst.max(out[5][l]);
-                }
-                ends += (out[4][l] < sums[l]) as u64;
-            }
+            let near = _mm256_cmp_pd::<_CMP_LT_OQ>(dist, sum);
+            ends += _mm256_movemask_pd(_mm256_and_pd(near, valid)).count_ones() as u64;
         }
+        let lanes = |v: __m256d| {
+            let mut t = [0.0f64; 4];
+            _mm256_storeu_pd(t.as_mut_ptr(), v);
+            t
+        };
+        let nearest = lanes(nearest_v).into_iter().fold(f64::INFINITY, f64::min);
+        let mut worst = lanes(worst_v).into_iter().fold(0.0f64, f64::max);
         if MONO && nearest < 2.0 * ri {
             worst = (2.0 * ri - nearest) / ri;
         }
