@@ -68,8 +68,13 @@ pub enum Work {
     /// Insert candidates, then delete with `algorithm`.
     Deletion { algorithm: Algorithm },
     /// Insert the spheres a target needs and relax them: `spheres` at the
-    /// target, `drawn` inserted.
-    Relaxation { spheres: f64, drawn: f64 },
+    /// target, `drawn` inserted; `lists`: with candidate lists (false: they
+    /// do not fit in memory, and the run goes without them, more slowly).
+    Relaxation {
+        spheres: f64,
+        drawn: f64,
+        lists: bool,
+    },
 }
 
 /// The figures of a planned run.
@@ -109,6 +114,7 @@ pub struct Sizing {
 /// message (exit 2) when the ranks exceed the planes, a rank's rows or its
 /// memory (`options.memory_per_rank`, else what this machine has available).
 pub fn plan(scene: &Scene, options: &PlanOptions) -> Result<Sizing> {
+    run::check_memory_variable()?;
     let available = options.memory_per_rank.or_else(run::available_memory);
     size(scene, options, available)
 }
@@ -141,9 +147,20 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         sizes: &scene.sizes,
         insertion_fraction: fraction,
     };
+    // A relaxation whose candidate lists do not fit runs without them.
+    let relax_check = relax_spheres.map(|expected| {
+        let target = scene.target_fraction.expect("relaxation has a target");
+        let spheres = expected * fraction / target;
+        let with = run::relax_need(scene, spheres, ranks, true);
+        match check(&with) {
+            Ok(()) => (with, true),
+            Err(_) => (run::relax_need(scene, spheres, ranks, false), false),
+        }
+    });
+    let lists = relax_check.as_ref().is_none_or(|c| c.1);
     // A deletion whose level search does not fit runs on the single grid.
     let choices = match relax_spheres {
-        Some(_) => vec![crate::relax::bytes_per_sphere_of(&scene.sizes)],
+        Some(_) => vec![crate::relax::bytes_per_sphere_of(&scene.sizes, lists)],
         None => run::deletion_bytes_choices(scene),
     };
     let per_item = *choices
@@ -152,10 +169,7 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
             run::insert_size(&grid, &params, b, ranks).is_ok_and(|s| check(&s.memory).is_ok())
         })
         .unwrap_or(choices.last().expect("a figure"));
-    let relax_check = relax_spheres.map(|expected| {
-        let target = scene.target_fraction.expect("relaxation has a target");
-        run::relax_need(scene, expected * fraction / target, ranks)
-    });
+    let relax_check = relax_check.map(|c| c.0);
     if let Some(need) = &relax_check {
         check(need)?;
     }
@@ -182,6 +196,7 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
             Work::Relaxation {
                 spheres: expected,
                 drawn: inserted.candidates,
+                lists,
             },
             core(RELAX_NS_PER_SPHERE_ITERATION) * 1000.0,
         ),
@@ -272,8 +287,14 @@ impl Sizing {
             &format!("{item} per rank"),
             format!("{:.4e}", self.per_rank),
         );
-        if let Work::Relaxation { spheres, .. } = &self.work {
+        if let Work::Relaxation { spheres, lists, .. } = &self.work {
             line("spheres at target", format!("{spheres:.4e}"));
+            if !lists {
+                line(
+                    "candidate lists",
+                    "off: with them the spheres would not fit in memory (the same particles, more slowly than the time below)".into(),
+                );
+            }
         }
         line(
             "peak memory per rank",

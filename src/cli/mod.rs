@@ -42,6 +42,10 @@ previous checkpoint) or of the relaxation (after the first such iteration) to OU
 atomically; after a kill, `packgen resume OUTPUT.ckpt` (or `packgen SCENE --resume`,
 same scene) continues from it on any number of ranks and writes the same bits as an
 uninterrupted run, then removes the checkpoint.
+Memory: a scene that would not fit in 90 % of the node's available memory (MemAvailable,
+shared by its ranks) is refused before anything is allocated; PACKGEN_MEMORY_GIB=G sets
+the node's memory to G GiB instead (a job's limit). A relaxation with room for its spheres
+but not for its candidate lists runs without them: the same particles, more slowly.
 Exit status: 0 done, 2 bad input, 3 target not reached, 1 other failure.";
 
 /// Generate a random packing of non-overlapping spheres for DEM.

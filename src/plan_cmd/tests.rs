@@ -107,7 +107,12 @@ fn relaxation_memory_is_the_runs_check_figure() {
     let sizing = size(&s, &options(2), None).unwrap();
     let at_target = 0.5 * 27000.0 / (4.0 / 3.0 * PI);
     match sizing.work {
-        Work::Relaxation { spheres, drawn } => {
+        Work::Relaxation {
+            spheres,
+            drawn,
+            lists,
+        } => {
+            assert!(lists);
             assert!((spheres / at_target - 1.0).abs() < 1e-12);
             assert!(
                 drawn > spheres && drawn < spheres * 1.2,
@@ -117,7 +122,7 @@ fn relaxation_memory_is_the_runs_check_figure() {
         ref w => panic!("not a relaxation: {w:?}"),
     }
     let (expected, fraction) = run::relax_draw(&s, 0.5);
-    let relax = run::relax_need(&s, expected * fraction / 0.5, 2);
+    let relax = run::relax_need(&s, expected * fraction / 0.5, 2, true);
     assert!(sizing.memory.bytes_per_rank >= relax.bytes_per_rank);
     // Relaxation's grid (cells of 2.4) has 12 planes: 6 owned and 2 halo
     // planes on each of the 2 ranks.
@@ -125,6 +130,41 @@ fn relaxation_memory_is_the_runs_check_figure() {
     let held = sizing.per_rank * 2.0 * 8.0 / 12.0;
     let want = held * per_sphere + run::BASE_BYTES_PER_RANK;
     assert!((sizing.memory.bytes_per_rank / want - 1.0).abs() < 1e-9);
+}
+
+/// A relaxation whose candidate lists do not fit is planned without them
+/// (at their floor, for one radius, radii and levels of cells), and refused
+/// only below that floor.
+#[test]
+fn relaxation_without_room_for_lists_goes_without_them() {
+    for (sizes, mono, wide) in [
+        ("radius = 1.0", true, false),
+        ("psd = \"uniform:0.8,1.0\"", false, false),
+        ("psd = \"lognormal:0.3,0.6\"", false, true),
+    ] {
+        let s = scene(&format!(
+            "box = [30.0, 30.0, 30.0]\n{sizes}\nperiodic = \"xyz\"\nalgorithm = \"relax\"\ntarget_fraction = 0.5\n"
+        ));
+        let (expected, fraction) = run::relax_draw(&s, 0.5);
+        let spheres = expected * fraction / 0.5;
+        let with = run::relax_need(&s, spheres, 2, true).bytes_per_rank;
+        let without = run::relax_need(&s, spheres, 2, false).bytes_per_rank;
+        assert!(without < with, "{sizes}");
+        // Between the two (the check allows 90 % of what is available).
+        let between = (with + without) / 2.0 / 0.9;
+        let sizing = size(&s, &options(2), Some(between)).unwrap();
+        match sizing.work {
+            Work::Relaxation { lists, .. } => assert!(!lists, "{sizes}"),
+            ref w => panic!("not a relaxation: {w:?}"),
+        }
+        let floor = crate::relax::bytes_per_sphere_without_lists(mono, wide);
+        assert_eq!(sizing.memory.per_item, floor, "{sizes}");
+        assert!(sizing.text().contains("candidate lists"), "{sizes}");
+        let roomy = size(&s, &options(2), Some(with / 0.85)).unwrap();
+        assert!(matches!(roomy.work, Work::Relaxation { lists: true, .. }));
+        let err = size(&s, &options(2), Some(without / 0.95)).unwrap_err();
+        assert!(err.to_string().contains("--target-fraction"), "{err}");
+    }
 }
 
 /// The refusal is the run's: just above 90 % of the memory it refuses,

@@ -85,6 +85,17 @@ impl Relaxing {
         self.work.lists.builds
     }
 
+    /// Words the single grid's list buffer holds (the re-bin's scratch is
+    /// kept there only while that grid's lists are in use).
+    pub fn list_buffer_words(&self) -> usize {
+        self.work.lists.buffer_words()
+    }
+
+    /// Re-bins now, as a step that strayed too far would.
+    pub fn rebin(&mut self, plan: &Plan, comm: &dyn Comm) {
+        migrate::rebin(plan, comm, &mut self.particles, &mut self.work).unwrap();
+    }
+
     /// The centres of the held particles, in store order.
     pub fn positions(&self) -> &[[f64; 3]] {
         &self.work.pos

@@ -5,8 +5,10 @@
 //! The new store is built one column at a time in a scratch, the candidate
 //! lists' buffer (their entries are stale once the order changes), and
 //! copied over the old column resized in place: a re-bin allocates nothing
-//! when the lists exist, so it costs no fresh pages and no more than an
-//! iteration's peak ([`super::bytes_per_sphere`]).
+//! when the single grid's lists exist, so it costs no fresh pages and no
+//! more than an iteration's peak ([`super::bytes_per_sphere`]). On levels
+//! of cells, or without lists, the scratch is allocated for the re-bin and
+//! freed after it.
 //! A resumed checkpoint's store is taken up as it is binned ([`adopt`]).
 
 use super::{together, Work};
@@ -278,7 +280,12 @@ pub(super) fn rebin(
         });
         put(comm, &mut work.vel, new, "velocities")?;
     }
-    work.lists.give_buffer(arena);
+    // The single grid's lists take the scratch over. On levels, or without
+    // lists, nothing would: kept, it would sit beside the next force
+    // pass's memory (28 bytes per sphere above the planned peak).
+    if work.levels.is_none() && !work.lists.disabled {
+        work.lists.give_buffer(arena);
+    }
     particles.position = std::mem::take(&mut work.pos);
     particles.cell_start = start;
     let vel = std::mem::take(&mut work.vel);

@@ -91,6 +91,10 @@ pub struct RelaxParams {
     pub growth_steps: u64,
     /// Settle under gravity along this axis first ([`settle`]).
     pub gravity: Option<usize>,
+    /// Keep candidate lists between force passes. Off when memory is
+    /// short ([`bytes_per_sphere_without_lists`]): every pass then finds
+    /// the candidates again, the same bits, more slowly.
+    pub lists: bool,
 }
 
 impl Default for RelaxParams {
@@ -101,6 +105,7 @@ impl Default for RelaxParams {
             seed: 1,
             growth_steps: 0,
             gravity: None,
+            lists: true,
         }
     }
 }
@@ -299,25 +304,42 @@ impl Work {
 /// radius for all (no radius column); `wide`: radii that span more than a
 /// factor of two (levels of cells may be chosen).
 pub fn bytes_per_sphere(mono: bool, wide: bool) -> f64 {
+    peak_bytes_per_sphere(mono, wide, true)
+}
+
+/// [`bytes_per_sphere`] without the candidate lists, what a relaxation
+/// needs at the least: 96 bytes for one radius, 104 with radii, 120 on
+/// levels of cells.
+pub fn bytes_per_sphere_without_lists(mono: bool, wide: bool) -> f64 {
+    peak_bytes_per_sphere(mono, wide, false)
+}
+
+fn peak_bytes_per_sphere(mono: bool, wide: bool, lists: bool) -> f64 {
     let radius = if mono { 0.0 } else { 8.0 };
     let store = 24.0 + 8.0 + radius;
     let rebin = store + (12.0 + 12.0) + 24.0 + 4.0;
     let single = 12.0 + radius / 2.0;
-    let iterate = store + (12.0 + 12.0) + single + forces::LIST_BYTES_PER_SPHERE;
+    let (list, wide_list) = match lists {
+        true => (
+            forces::LIST_BYTES_PER_SPHERE,
+            forces::WIDE_LIST_BYTES_PER_SPHERE,
+        ),
+        false => (0.0, 0.0),
+    };
+    let iterate = store + (12.0 + 12.0) + single + list;
     let levels = if wide && !mono {
-        store + (12.0 + 12.0) + forces::WIDE_BYTES_PER_SPHERE
+        store + (12.0 + 12.0) + forces::WIDE_BYTES_PER_SPHERE + wide_list
     } else {
         0.0
     };
     rebin.max(iterate).max(levels) + 12.0
 }
 
-/// [`bytes_per_sphere`] for spheres of the size distribution `sizes`.
-pub fn bytes_per_sphere_of(sizes: &crate::psd::SizeDistribution) -> f64 {
-    bytes_per_sphere(
-        sizes.is_mono(),
-        may_use_levels(sizes.r_min(), sizes.r_max()),
-    )
+/// [`bytes_per_sphere`] (`lists`) or [`bytes_per_sphere_without_lists`]
+/// for spheres of the size distribution `sizes`.
+pub fn bytes_per_sphere_of(sizes: &crate::psd::SizeDistribution, lists: bool) -> f64 {
+    let wide = may_use_levels(sizes.r_min(), sizes.r_max());
+    peak_bytes_per_sphere(sizes.is_mono(), wide, lists)
 }
 
 /// Whether radii from `r_min` to `r_max` may be relaxed on levels of
@@ -392,6 +414,7 @@ pub fn relax_with(
     let geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
     large_blocks_mapped();
     let mut work = Work::new(owned.clone(), Vec::new());
+    work.lists.disabled = !params.lists;
     work.levels = choose_levels(plan, comm, particles, r_max);
     say_levels(&work, &mut progress);
     work.vel = together(comm, try_filled(owned.len(), [0.0f32; 3], "velocities"))?;
@@ -435,6 +458,7 @@ pub fn resume(
     geo.scale = state.scale;
     large_blocks_mapped();
     let mut work = Work::new(particles.owned(plan), Vec::new());
+    work.lists.disabled = !params.lists;
     work.levels = choose_levels(plan, comm, particles, r_max);
     say_levels(&work, &mut progress);
     // The checkpoint's store is binned as the uninterrupted run's was at

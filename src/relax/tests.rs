@@ -69,8 +69,7 @@ fn run(s: &mut Setup, max_iterations: u64) -> RelaxOutcome {
         tolerance: DEFAULT_TOLERANCE,
         max_iterations,
         seed: 7,
-        growth_steps: 0,
-        gravity: None,
+        ..RelaxParams::default()
     };
     let t = std::time::Instant::now();
     let out = relax(
@@ -359,6 +358,14 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     // a 4-byte count), slack: no level-ordered copy of the store.
     assert_eq!(bytes_per_sphere(false, true), 200.0);
     assert_eq!(bytes_per_sphere(true, true), 126.0);
+    // Without the lists: a re-binning's scratch (its order and one new
+    // column, 28 bytes) is the peak on the single grid; on levels the
+    // index, its columns and the list lengths (a pass finds the
+    // candidates again and keeps none).
+    assert_eq!(bytes_per_sphere_without_lists(true, false), 96.0);
+    assert_eq!(bytes_per_sphere_without_lists(false, false), 104.0);
+    assert_eq!(bytes_per_sphere_without_lists(false, true), 120.0);
+    assert_eq!(bytes_per_sphere_without_lists(true, true), 96.0);
     assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }
@@ -389,6 +396,19 @@ fn candidate_lists_change_no_bit() {
             a.passes_with_lists()
         );
         assert_eq!(b.passes_with_lists(), 0);
+        // The single grid's lists keep their buffer through a re-bin (its
+        // scratch); without lists nothing keeps the scratch.
+        a.rebin(&s.plan, &Local);
+        b.rebin(&s.plan, &Local);
+        assert!(
+            a.list_buffer_words() > 0,
+            "{sizes}: the lists' buffer is gone"
+        );
+        assert_eq!(
+            b.list_buffer_words(),
+            0,
+            "{sizes}: scratch kept without lists"
+        );
     }
 }
 
@@ -440,6 +460,10 @@ fn wide_candidate_lists_change_no_bit() {
     let start = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
     assert!(start.levels() > 1);
     let built = start.list_builds(); // by the first force pass
+                                     // On levels the re-bin's scratch is freed after it, not kept in the
+                                     // single grid's unused list buffer (28 bytes per sphere beside the
+                                     // levels' own lists: 180 against 153 MB on a box of 937 666 spheres).
+    assert_eq!(start.list_buffer_words(), 0);
     let (mut a, mut b) = (start.clone(), start.without_lists());
     for it in 0..120 {
         a.iteration(&s.plan, &Local);

@@ -74,6 +74,7 @@ impl Progress {
 /// Runs `scene` on the ranks of `comm` and writes its output. A scene that
 /// names no algorithm and whose target deletion cannot reach is relaxed.
 pub fn run(scene: &Scene, comm: &dyn Comm) -> Result<Summary> {
+    check_memory_variable()?;
     let progress = Progress::new(comm, scene.options.quiet);
     let relaxed = || Scene {
         algorithm: Algorithm::Relax,

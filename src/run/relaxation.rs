@@ -29,7 +29,8 @@ pub(super) fn run_relaxation(
         .expect("relaxation has a target (checked by the scene)");
     let mut trace = RunTrace::default();
     let (expected, fraction) = relax_draw(scene, target);
-    check_relax_size(scene, expected * fraction / target, comm)?;
+    let lists = check_relax_size(scene, expected * fraction / target, comm)?;
+    say_lists(lists, progress);
     let cell_diameter = relax_cell_diameter(scene);
     let (plan, mut particles, candidates) = plan_and_insert(
         scene,
@@ -37,7 +38,7 @@ pub(super) fn run_relaxation(
         progress,
         cell_diameter,
         fraction,
-        &[relax::bytes_per_sphere_of(&scene.sizes)],
+        &[relax::bytes_per_sphere_of(&scene.sizes, lists)],
         &mut trace,
         |plan, params| {
             relax_insert(scene, target, plan, params, comm, |line| {
@@ -65,7 +66,7 @@ pub(super) fn run_relaxation(
         &plan,
         comm,
         &mut particles,
-        &relax_params(scene),
+        &relax_params(scene, lists),
         &mut clock,
         |line| progress.say(|| line.to_string()),
         checkpointing.as_ref(),
@@ -83,13 +84,26 @@ pub(super) fn run_relaxation(
 }
 
 /// The relaxation's parameters in `scene`.
-fn relax_params(scene: &Scene) -> relax::RelaxParams {
+fn relax_params(scene: &Scene, lists: bool) -> relax::RelaxParams {
     relax::RelaxParams {
         tolerance: scene.overlap_tolerance,
         max_iterations: scene.max_iterations,
         seed: scene.seed,
         growth_steps: scene.growth_steps,
         gravity: scene.gravity,
+        lists,
+    }
+}
+
+/// Says that the candidate lists are off (`lists` false: the spheres fit
+/// in memory only without them).
+fn say_lists(lists: bool, progress: &Progress) {
+    if !lists {
+        progress.say(|| {
+            "relax: candidate lists off (with them the spheres would not fit in memory): \
+             every force pass finds the candidates again, the same particles, more slowly"
+                .to_string()
+        });
     }
 }
 
@@ -112,7 +126,7 @@ pub(super) fn resume_relaxation(
         .resume_from()
         .expect("a resumed run has a checkpoint to read");
     let resumed = relax::checkpoint::read(&plan, comm, path, &scene.to_toml(), uniform)?;
-    check_relax_size(scene, resumed.n_global as f64, comm)?;
+    let lists = check_relax_size(scene, resumed.n_global as f64, comm)?;
     progress.say(|| {
         format!(
             "packgen {}: resuming the relaxation of {} spheres from {} (iteration {}) on {} rank(s), {} thread(s) each",
@@ -124,6 +138,7 @@ pub(super) fn resume_relaxation(
             rayon::current_num_threads()
         )
     });
+    say_lists(lists, progress);
     progress.stage("relax");
     crate::fault::at_stage(comm, "relax")?;
     let trace = resumed.prior.clone();
@@ -136,7 +151,7 @@ pub(super) fn resume_relaxation(
         comm,
         &mut particles,
         resumed,
-        &relax_params(scene),
+        &relax_params(scene, lists),
         &mut clock,
         |line| progress.say(|| line.to_string()),
         checkpointing.as_ref(),

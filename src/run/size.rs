@@ -141,8 +141,43 @@ pub fn held_share(grid: &CellGrid, ranks: usize) -> f64 {
     (held as f64 / planes as f64).min(1.0)
 }
 
-/// The memory this process sees available (`MemAvailable`), if readable.
+/// The environment variable that sets the memory available on a node, in
+/// GiB, instead of `MemAvailable` (a job's memory limit, which
+/// `/proc/meminfo` does not show; the tests of what a scene does when
+/// memory is short).
+pub const MEMORY_VARIABLE: &str = "PACKGEN_MEMORY_GIB";
+
+/// `PACKGEN_MEMORY_GIB`, when it is set to a positive number.
+fn memory_override() -> Option<f64> {
+    let value = std::env::var(MEMORY_VARIABLE).ok()?;
+    value
+        .trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|g| *g > 0.0 && g.is_finite())
+}
+
+/// Refuses a `PACKGEN_MEMORY_GIB` that is set but not a positive number of
+/// GiB.
+pub fn check_memory_variable() -> Result<()> {
+    match std::env::var_os(MEMORY_VARIABLE) {
+        Some(v) if memory_override().is_none() => Err(Error::invalid(
+            MEMORY_VARIABLE,
+            format!(
+                "must be a positive number of GiB (the memory of a node), got {:?}",
+                v.to_string_lossy()
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The memory this process sees available: `PACKGEN_MEMORY_GIB` when set,
+/// else `MemAvailable`, if readable.
 pub fn available_memory() -> Option<f64> {
+    if let Some(gib) = memory_override() {
+        return Some(gib * 2f64.powi(30));
+    }
     let info = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
@@ -293,14 +328,13 @@ fn check_memory(need: &MemoryNeed, comm: &dyn Comm) -> Result<()> {
 pub fn check_memory_against(need: &MemoryNeed, avail: f64) -> Result<()> {
     let bytes = need.bytes_per_rank;
     if avail.is_finite() && bytes > 0.9 * avail {
-        let gib = |b: f64| b / 2f64.powi(30);
         return Err(Error::invalid(
             need.option,
             format!(
-                "{} need about {:.1} GiB per rank, but {:.1} GiB is available; {}",
+                "{} need about {} GiB per rank, more than 90 % of the {} GiB available; {}",
                 need.what,
-                gib(bytes),
-                gib(avail),
+                gib_text(bytes),
+                gib_text(avail),
                 need.fix
             ),
         ));
@@ -308,11 +342,20 @@ pub fn check_memory_against(need: &MemoryNeed, avail: f64) -> Result<()> {
     Ok(())
 }
 
+/// `bytes` in GiB to three significant figures (at least one decimal), so
+/// that a small node's figures are not all "0.1".
+fn gib_text(bytes: f64) -> String {
+    let gib = bytes / 2f64.powi(30);
+    let decimals = (2.0 - gib.abs().max(1e-6).log10().floor()).clamp(1.0, 8.0) as usize;
+    format!("{gib:.decimals$}")
+}
+
 /// The memory a relaxing scene's `spheres` need on its fullest rank at
-/// relaxation's own bytes per sphere (its share of the planes, halos
-/// included, on relaxation's grid) and the base every rank holds.
-pub fn relax_need(scene: &Scene, spheres: f64, ranks: usize) -> MemoryNeed {
-    let per_sphere = relax::bytes_per_sphere_of(&scene.sizes);
+/// relaxation's own bytes per sphere, with the candidate lists or without
+/// (`lists`; its share of the planes, halos included, on relaxation's
+/// grid) and the base every rank holds.
+pub fn relax_need(scene: &Scene, spheres: f64, ranks: usize, lists: bool) -> MemoryNeed {
+    let per_sphere = relax::bytes_per_sphere_of(&scene.sizes, lists);
     let grid = CellGrid::new(
         scene.origin,
         scene.box_len,
@@ -330,10 +373,14 @@ pub fn relax_need(scene: &Scene, spheres: f64, ranks: usize) -> MemoryNeed {
     }
 }
 
-/// Refuses a relaxing scene whose `spheres` would not fit in memory at
-/// relaxation's own bytes per sphere, before anything is allocated.
-pub(super) fn check_relax_size(scene: &Scene, spheres: f64, comm: &dyn Comm) -> Result<()> {
-    check_memory(&relax_need(scene, spheres, comm.size()), comm)
+/// Whether a relaxing scene's `spheres` fit in memory with the candidate
+/// lists (true) or only without them (false); refuses them, before
+/// anything is allocated, when they fit neither way. Collective.
+pub(super) fn check_relax_size(scene: &Scene, spheres: f64, comm: &dyn Comm) -> Result<bool> {
+    if check_memory(&relax_need(scene, spheres, comm.size(), true), comm).is_ok() {
+        return Ok(true);
+    }
+    check_memory(&relax_need(scene, spheres, comm.size(), false), comm).map(|_| false)
 }
 
 /// What relaxation draws: the expected spheres at the target, and the
@@ -420,6 +467,18 @@ mod tests {
         assert_eq!(held_share(&grid(false), 3), 9.0 / 20.0);
         assert_eq!(held_share(&grid(true), 20), 3.0 / 20.0);
         assert_eq!(held_share(&grid(true), 4), 7.0 / 20.0);
+    }
+
+    /// A refusal's figures keep three significant figures, so that a small
+    /// node's need and memory do not print alike.
+    #[test]
+    fn memory_figures_keep_three_significant_figures() {
+        let gib = 2f64.powi(30);
+        assert_eq!(gib_text(0.1337 * gib), "0.134");
+        assert_eq!(gib_text(0.1204 * gib), "0.120");
+        assert_eq!(gib_text(gib), "1.00");
+        assert_eq!(gib_text(15.76 * gib), "15.8");
+        assert_eq!(gib_text(150.0 * gib), "150.0");
     }
 
     /// The scene: a lognormal so wide (sigma 0.6 in log radius)

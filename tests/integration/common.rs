@@ -14,6 +14,24 @@ use std::process::{Command, Output};
 /// EAGAIN. A user's packgen process spawns nothing, so only tests see it.
 pub const NO_LOCKING: (&str, &str) = ("HDF5_USE_FILE_LOCKING", "FALSE");
 
+/// The wide lognormal relaxation of issue 13 (`lognormal:0.05,0.6`,
+/// periodic box 3, target 0.6, radius ratio about 1:120) with `seed`: it
+/// runs on levels of cells.
+pub fn wide_lognormal(seed: &str) -> [&str; 10] {
+    [
+        "--psd",
+        "lognormal:0.05,0.6",
+        "--periodic",
+        "xyz",
+        "--target-fraction",
+        "0.6",
+        "--box",
+        "3,3,3",
+        "--seed",
+        seed,
+    ]
+}
+
 /// The built binary (reading without HDF5 file locks, see [`NO_LOCKING`]).
 pub fn packgen() -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_packgen"));

@@ -145,7 +145,7 @@ fn plan_refuses_rows_per_rank_like_the_run() {
     assert_eq!(out.status.code(), Some(2));
     let text = String::from_utf8_lossy(&out.stderr);
     assert!(
-        text.contains("GiB per rank, but 1.0 GiB is available; use more ranks, a smaller box or a lower insertion fraction"),
+        text.contains("GiB per rank, more than 90 % of the 1.00 GiB available; use more ranks, a smaller box or a lower insertion fraction"),
         "{text}"
     );
 }
@@ -194,4 +194,69 @@ fn a_deletion_peaks_at_its_store_within_the_plan() {
         peak < number(&planned, "peak memory per rank"),
         "{planned}\n{text}"
     );
+}
+
+/// A relaxation with memory for its spheres but not for their candidate
+/// lists runs without the lists (`PACKGEN_MEMORY_GIB` sets the node's
+/// memory): the plan says so at the smaller figure, the run says so and
+/// writes the same particles as with the lists; below that figure both
+/// refuse; a `PACKGEN_MEMORY_GIB` that is not a number of GiB is refused.
+/// The wide lognormal scene runs on levels of cells, whose lists are the
+/// largest.
+#[test]
+fn a_relaxation_short_of_memory_for_lists_runs_without_them() {
+    let dir = tempdir();
+    let scene = wide_lognormal("2");
+    let gib = 2f64.powi(30);
+    let peak = |mem: f64| {
+        let mem = format!("{:.6}", mem / gib);
+        let args = [&scene[..], &["--ranks", "1", "--mem-per-rank", &mem]].concat();
+        let out = plan(dir.path(), &args);
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(out.status.success(), "{text}");
+        (number(&text, "peak memory per rank"), text)
+    };
+    let (with, text) = peak(1e12);
+    assert!(!text.contains("candidate lists"), "{text}");
+    let (without, text) = peak(with / 0.9 * 0.999);
+    assert!(text.contains("candidate lists"), "{text}");
+    assert!(without < with - 2e5, "{without} {with}");
+    let node = |bytes: f64| format!("{:.6}", bytes / gib);
+
+    let out = ok(dir.path(), &[&scene[..], &["-o", "lists.h5"]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("candidate lists off"), "{stderr}");
+    let mut cmd = packgen();
+    cmd.args(scene).args(["-o", "short.h5"]);
+    cmd.env("PACKGEN_MEMORY_GIB", node((with + without) / 2.0 / 0.9));
+    let out = run_in(dir.path(), cmd);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("candidate lists off"), "{stderr}");
+    assert!(stderr.contains("levels of cells"), "{stderr}");
+    let (a, b) = (
+        read(&dir.path().join("lists.h5")),
+        read(&dir.path().join("short.h5")),
+    );
+    assert_same_particles(&a, &b, "with and without the candidate lists");
+
+    let mut cmd = packgen();
+    cmd.args(scene).args(["-o", "refused.h5"]);
+    cmd.env("PACKGEN_MEMORY_GIB", node(without / 0.9 * 0.99));
+    let out = run_in(dir.path(), cmd);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--target-fraction"), "{stderr}");
+    assert!(!dir.path().join("refused.h5").exists());
+
+    for bad in ["lots", "-1", "0", "inf"] {
+        let mut cmd = packgen();
+        cmd.args(scene).args(["-o", "bad.h5"]);
+        cmd.env("PACKGEN_MEMORY_GIB", bad);
+        let out = run_in(dir.path(), cmd);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {stderr}");
+        assert!(stderr.contains("PACKGEN_MEMORY_GIB"), "{bad}: {stderr}");
+        assert!(!dir.path().join("bad.h5").exists());
+    }
 }

@@ -11,20 +11,7 @@ use std::time::Instant;
 fn relax_wide(dir: &std::path::Path, seed: u64) -> String {
     let name = format!("wide{seed}.h5");
     let seed = seed.to_string();
-    let args = [
-        "--psd",
-        "lognormal:0.05,0.6",
-        "--periodic",
-        "xyz",
-        "--target-fraction",
-        "0.6",
-        "--box",
-        "3,3,3",
-        "--seed",
-        &seed,
-        "-o",
-        &name,
-    ];
+    let args = [&wide_lognormal(&seed)[..], &["-o", &name]].concat();
     let started = Instant::now();
     let out = ok(dir, &args);
     let file = read(&dir.join(&name));

@@ -72,13 +72,16 @@ impl Wide {
 /// 10-14 (the most, 13.7, at 0.63 in a periodic lognormal box of 4).
 const MAX_PER_SPHERE: f64 = 20.0;
 
-/// Bytes per held sphere the index, the columns and the lists hold (the
-/// lists at [`MAX_PER_SPHERE`]). The kernel reads the store's centres,
-/// radii and ids in place, so it keeps no copy of them.
+/// Bytes per held sphere the index, the columns and the list lengths hold.
+/// The kernel reads the store's centres, radii and ids in place, so it
+/// keeps no copy of them.
 pub const BYTES_PER_SPHERE: f64 = crate::levels::Index::BYTES_PER_POINT
     + 16.0 // single-precision columns
-    + 4.0 // list length
-    + 4.0 * MAX_PER_SPHERE; // list entries
+    + 4.0; // list length
+
+/// Bytes per held sphere of the lists at [`MAX_PER_SPHERE`] (none are kept
+/// without the skin).
+pub const LIST_BYTES_PER_SPHERE: f64 = 4.0 * MAX_PER_SPHERE;
 
 /// Computes the force on every owned particle into `work.force` with the
 /// levels `levels` (particles of one radius each: never for one size).
@@ -134,6 +137,10 @@ pub(super) fn forces_levels(
     let uppers: Vec<f64> = (0..levels.len()).map(|l| levels.upper(l)).collect();
     let reach_factor = law.scale * law.inflate * (1.0 + skin);
     let lists = &mut wide.lists;
+    if skin == 0.0 {
+        // Nothing to keep: each pass finds the candidates again.
+        *lists = Vec::new();
+    }
     if !reuse {
         lists.resize_with(owned.len().div_ceil(CHUNK), Vec::new);
     }
@@ -217,7 +224,7 @@ pub(super) fn forces_levels(
                     stats.max_force2 = stats.max_force2.max(t[1]);
                     stats.max_vel2 = stats.max_vel2.max(t[2]);
                 }
-                if !reuse {
+                if !reuse && skin > 0.0 {
                     // Built in the thread's buffer, kept at its length (and
                     // an eighth more, for the next builds): grown by
                     // doubling, the lists would hold up to twice that.

@@ -127,6 +127,11 @@ impl Lists {
         words
     }
 
+    /// Words the entry buffer holds (built or lent, valid or not).
+    pub(crate) fn buffer_words(&self) -> usize {
+        self.entries.len()
+    }
+
     /// Takes back a buffer (any contents) for the next build.
     pub(crate) fn give_buffer(&mut self, words: Vec<u64>) {
         self.entries = words;

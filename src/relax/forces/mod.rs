@@ -35,6 +35,7 @@ pub(super) use gather::Single;
 use gather::*;
 pub(crate) use levels::Wide;
 pub use levels::BYTES_PER_SPHERE as WIDE_BYTES_PER_SPHERE;
+pub use levels::LIST_BYTES_PER_SPHERE as WIDE_LIST_BYTES_PER_SPHERE;
 pub(crate) use lists::Lists;
 pub use lists::BYTES_PER_SPHERE as LIST_BYTES_PER_SPHERE;
 use pair::*;
