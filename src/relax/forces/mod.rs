@@ -51,6 +51,9 @@ pub(super) struct MinImage {
     len: [f64; 3],
     half: [f64; 3],
     periodic: [bool; 3],
+    /// `len` on periodic axes, 0 on the others: the fold adds and
+    /// subtracts zeros there, as it did when it tested `periodic`.
+    wrap: [f64; 3],
 }
 
 impl MinImage {
@@ -59,6 +62,7 @@ impl MinImage {
             len: grid.len,
             half: grid.len.map(|l| 0.5 * l),
             periodic: grid.periodic,
+            wrap: [0, 1, 2].map(|k| if grid.periodic[k] { grid.len[k] } else { 0.0 }),
         }
     }
 
@@ -76,9 +80,9 @@ impl MinImage {
     /// A separation `x` along axis `k` folded to the minimum image.
     #[inline(always)]
     pub(super) fn fold(&self, k: usize, x: f64) -> f64 {
-        let (l, h) = (self.len[k], self.half[k]);
-        let down = if self.periodic[k] && x > h { l } else { 0.0 };
-        let up = if self.periodic[k] && x < -h { l } else { 0.0 };
+        let (l, h) = (self.wrap[k], self.half[k]);
+        let down = if x > h { l } else { 0.0 };
+        let up = if x < -h { l } else { 0.0 };
         x - down + up
     }
 }
