@@ -126,7 +126,7 @@ fn relaxation_memory_is_the_runs_check_figure() {
     assert!(sizing.memory.bytes_per_rank >= relax.bytes_per_rank);
     // Relaxation's grid (cells of 2.4) has 12 planes: 6 owned and 2 halo
     // planes on each of the 2 ranks.
-    let per_sphere = crate::relax::bytes_per_sphere(true, false);
+    let per_sphere = crate::relax::bytes_per_sphere(true, false, true);
     let held = sizing.per_rank * 2.0 * 8.0 / 12.0;
     let want = held * per_sphere + run::BASE_BYTES_PER_RANK;
     assert!((sizing.memory.bytes_per_rank / want - 1.0).abs() < 1e-9);
@@ -157,7 +157,7 @@ fn relaxation_without_room_for_lists_goes_without_them() {
             Work::Relaxation { lists, .. } => assert!(!lists, "{sizes}"),
             ref w => panic!("not a relaxation: {w:?}"),
         }
-        let floor = crate::relax::bytes_per_sphere_without_lists(mono, wide);
+        let floor = crate::relax::bytes_per_sphere(mono, wide, false);
         assert_eq!(sizing.memory.per_item, floor, "{sizes}");
         assert!(sizing.text().contains("candidate lists"), "{sizes}");
         let roomy = size(&s, &options(2), Some(with / 0.85)).unwrap();

@@ -92,7 +92,7 @@ pub struct RelaxParams {
     /// Settle under gravity along this axis first ([`settle`]).
     pub gravity: Option<usize>,
     /// Keep candidate lists between force passes. Off when memory is
-    /// short ([`bytes_per_sphere_without_lists`]): every pass then finds
+    /// short ([`bytes_per_sphere`] without them): every pass then finds
     /// the candidates again, the same bits, more slowly.
     pub lists: bool,
 }
@@ -302,19 +302,10 @@ impl Work {
 /// and the candidate lists at their budget, or, for a wide distribution on
 /// levels of cells, the index, its single-precision columns and the lists). `mono`: one
 /// radius for all (no radius column); `wide`: radii that span more than a
-/// factor of two (levels of cells may be chosen).
-pub fn bytes_per_sphere(mono: bool, wide: bool) -> f64 {
-    peak_bytes_per_sphere(mono, wide, true)
-}
-
-/// [`bytes_per_sphere`] without the candidate lists, what a relaxation
-/// needs at the least: 96 bytes for one radius, 104 with radii, 120 on
-/// levels of cells.
-pub fn bytes_per_sphere_without_lists(mono: bool, wide: bool) -> f64 {
-    peak_bytes_per_sphere(mono, wide, false)
-}
-
-fn peak_bytes_per_sphere(mono: bool, wide: bool, lists: bool) -> f64 {
+/// factor of two (levels of cells may be chosen); `lists`: with the
+/// candidate lists (without them, what a relaxation needs at the least: 96
+/// bytes for one radius, 104 with radii, 120 on levels of cells).
+pub fn bytes_per_sphere(mono: bool, wide: bool, lists: bool) -> f64 {
     let radius = if mono { 0.0 } else { 8.0 };
     let store = 24.0 + 8.0 + radius;
     let rebin = store + (12.0 + 12.0) + 24.0 + 4.0;
@@ -335,11 +326,10 @@ fn peak_bytes_per_sphere(mono: bool, wide: bool, lists: bool) -> f64 {
     rebin.max(iterate).max(levels) + 12.0
 }
 
-/// [`bytes_per_sphere`] (`lists`) or [`bytes_per_sphere_without_lists`]
-/// for spheres of the size distribution `sizes`.
+/// [`bytes_per_sphere`] for spheres of the size distribution `sizes`.
 pub fn bytes_per_sphere_of(sizes: &crate::psd::SizeDistribution, lists: bool) -> f64 {
     let wide = may_use_levels(sizes.r_min(), sizes.r_max());
-    peak_bytes_per_sphere(sizes.is_mono(), wide, lists)
+    bytes_per_sphere(sizes.is_mono(), wide, lists)
 }
 
 /// Whether radii from `r_min` to `r_max` may be relaxed on levels of

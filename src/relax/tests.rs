@@ -350,22 +350,22 @@ fn bytes_per_sphere_covers_the_peak_columns() {
     // entries of 4 bytes and a 2-byte count), slack; a radius column (and
     // its single-precision copy) when they vary. A re-binning's is the
     // same: its order and new columns live in the lists' buffer.
-    assert_eq!(bytes_per_sphere(true, false), 126.0);
-    assert_eq!(bytes_per_sphere(false, false), 138.0);
+    assert_eq!(bytes_per_sphere(true, false, true), 126.0);
+    assert_eq!(bytes_per_sphere(false, false, true), 138.0);
     // On levels of cells: the store, velocity and force, the index (order,
     // key, cell starts at 4 cells per sphere), its single-precision
     // columns (centre and radius) and the lists (20 entries of 4 bytes and
     // a 4-byte count), slack: no level-ordered copy of the store.
-    assert_eq!(bytes_per_sphere(false, true), 200.0);
-    assert_eq!(bytes_per_sphere(true, true), 126.0);
+    assert_eq!(bytes_per_sphere(false, true, true), 200.0);
+    assert_eq!(bytes_per_sphere(true, true, true), 126.0);
     // Without the lists: a re-binning's scratch (its order and one new
     // column, 28 bytes) is the peak on the single grid; on levels the
     // index, its columns and the list lengths (a pass finds the
     // candidates again and keeps none).
-    assert_eq!(bytes_per_sphere_without_lists(true, false), 96.0);
-    assert_eq!(bytes_per_sphere_without_lists(false, false), 104.0);
-    assert_eq!(bytes_per_sphere_without_lists(false, true), 120.0);
-    assert_eq!(bytes_per_sphere_without_lists(true, true), 96.0);
+    assert_eq!(bytes_per_sphere(true, false, false), 96.0);
+    assert_eq!(bytes_per_sphere(false, false, false), 104.0);
+    assert_eq!(bytes_per_sphere(false, true, false), 120.0);
+    assert_eq!(bytes_per_sphere(true, true, false), 96.0);
     assert!(may_use_levels(0.01, 1.0) && !may_use_levels(0.6, 1.0));
     assert!(std::mem::size_of::<[f32; 3]>() == 12 && std::mem::size_of::<[f64; 3]>() == 24);
 }
@@ -459,10 +459,11 @@ fn wide_candidate_lists_change_no_bit() {
     let s = wide_scene();
     let start = bench::Relaxing::new(&s.plan, &Local, s.particles.clone(), 1);
     assert!(start.levels() > 1);
-    let built = start.list_builds(); // by the first force pass
-                                     // On levels the re-bin's scratch is freed after it, not kept in the
-                                     // single grid's unused list buffer (28 bytes per sphere beside the
-                                     // levels' own lists: 180 against 153 MB on a box of 937 666 spheres).
+    // Built by the first force pass.
+    let built = start.list_builds();
+    // On levels the re-bin's scratch is freed after it, not kept in the
+    // single grid's unused list buffer (28 bytes per sphere beside the
+    // levels' own lists: 180 against 153 MB on a box of 937 666 spheres).
     assert_eq!(start.list_buffer_words(), 0);
     let (mut a, mut b) = (start.clone(), start.without_lists());
     for it in 0..120 {

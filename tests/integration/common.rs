@@ -15,9 +15,9 @@ use std::process::{Command, Output};
 pub const NO_LOCKING: (&str, &str) = ("HDF5_USE_FILE_LOCKING", "FALSE");
 
 /// The wide lognormal relaxation of issue 13 (`lognormal:0.05,0.6`,
-/// periodic box 3, target 0.6, radius ratio about 1:120) with `seed`: it
-/// runs on levels of cells.
-pub fn wide_lognormal(seed: &str) -> [&str; 10] {
+/// periodic box, target 0.6, radius ratio about 1:120) with `seed` in a
+/// cube of `edge` (`"3,3,3"`, the issue's): it runs on levels of cells.
+pub fn wide_lognormal<'a>(seed: &'a str, edge: &'a str) -> [&'a str; 10] {
     [
         "--psd",
         "lognormal:0.05,0.6",
@@ -26,7 +26,7 @@ pub fn wide_lognormal(seed: &str) -> [&str; 10] {
         "--target-fraction",
         "0.6",
         "--box",
-        "3,3,3",
+        edge,
         "--seed",
         seed,
     ]

@@ -177,7 +177,7 @@ fn ranks_on_one_node_share_its_memory() {
         .expect("MemAvailable in /proc/meminfo");
     // Spheres of radius 1 at 0.6: volume per sphere 4.19 / 0.6; the bytes
     // of each from relax::bytes_per_sphere (one radius).
-    let spheres = 1.2 * kib * 1024.0 / packgen::relax::bytes_per_sphere(true, false);
+    let spheres = 1.2 * kib * 1024.0 / packgen::relax::bytes_per_sphere(true, false, true);
     let side = (spheres * 4.18879 / 0.6).cbrt();
     let dir = tempdir();
     let mut cmd = mpi_packgen(&mpirun, 2);

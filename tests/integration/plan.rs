@@ -113,7 +113,7 @@ fn plan_prints_relaxation_figures() {
     assert!(per_rank > at_target / 2.0 && per_rank < at_target, "{text}");
     assert!(figure(&text, "iterations").contains("200000"), "{text}");
     // One radius: the library's own figure, so the test follows the budget.
-    let bytes = packgen::relax::bytes_per_sphere(true, false);
+    let bytes = packgen::relax::bytes_per_sphere(true, false, true);
     assert!(
         figure(&text, "peak memory per rank").contains(&format!("{bytes:.1} bytes per sphere")),
         "{text}"
@@ -196,6 +196,33 @@ fn a_deletion_peaks_at_its_store_within_the_plan() {
     );
 }
 
+/// `bytes` as a `PACKGEN_MEMORY_GIB` value.
+fn node(bytes: f64) -> String {
+    format!("{:.6}", bytes / 2f64.powi(30))
+}
+
+/// The peak memory per rank `packgen plan` gives a relaxing `scene` on
+/// `ranks` ranks with the candidate lists and without them (where the
+/// lists do not fit), asserting that the plan says which.
+fn relax_peaks(dir: &Path, scene: &[&str], ranks: usize) -> (f64, f64) {
+    let ranks = ranks.to_string();
+    let peak = |mem: f64| {
+        let mem = node(mem);
+        let args = [scene, &["--ranks", &ranks, "--mem-per-rank", &mem]].concat();
+        let out = plan(dir, &args);
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{ranks} ranks: {text}{err}");
+        (number(&text, "peak memory per rank"), text)
+    };
+    let (with, text) = peak(1e12);
+    assert!(!text.contains("candidate lists"), "{text}");
+    let (without, text) = peak(with / 0.9 * 0.999);
+    assert!(text.contains("candidate lists"), "{text}");
+    assert!(without < with - 2e5, "{without} {with}");
+    (with, without)
+}
+
 /// A relaxation with memory for its spheres but not for their candidate
 /// lists runs without the lists (`PACKGEN_MEMORY_GIB` sets the node's
 /// memory): the plan says so at the smaller figure, the run says so and
@@ -206,22 +233,8 @@ fn a_deletion_peaks_at_its_store_within_the_plan() {
 #[test]
 fn a_relaxation_short_of_memory_for_lists_runs_without_them() {
     let dir = tempdir();
-    let scene = wide_lognormal("2");
-    let gib = 2f64.powi(30);
-    let peak = |mem: f64| {
-        let mem = format!("{:.6}", mem / gib);
-        let args = [&scene[..], &["--ranks", "1", "--mem-per-rank", &mem]].concat();
-        let out = plan(dir.path(), &args);
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        assert!(out.status.success(), "{text}");
-        (number(&text, "peak memory per rank"), text)
-    };
-    let (with, text) = peak(1e12);
-    assert!(!text.contains("candidate lists"), "{text}");
-    let (without, text) = peak(with / 0.9 * 0.999);
-    assert!(text.contains("candidate lists"), "{text}");
-    assert!(without < with - 2e5, "{without} {with}");
-    let node = |bytes: f64| format!("{:.6}", bytes / gib);
+    let scene = wide_lognormal("2", "3,3,3");
+    let (with, without) = relax_peaks(dir.path(), &scene, 1);
 
     let out = ok(dir.path(), &[&scene[..], &["-o", "lists.h5"]].concat());
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -258,5 +271,40 @@ fn a_relaxation_short_of_memory_for_lists_runs_without_them() {
         assert_eq!(out.status.code(), Some(2), "{bad}: {stderr}");
         assert!(stderr.contains("PACKGEN_MEMORY_GIB"), "{bad}: {stderr}");
         assert!(!dir.path().join("bad.h5").exists());
+    }
+}
+
+/// Without the candidate lists a relaxation writes the same particles on
+/// 1, 2 and 3 ranks of one thread (on one node, whose memory the ranks
+/// share) as one process with the lists.
+#[test]
+fn a_relaxation_without_lists_is_the_same_on_1_2_3_ranks() {
+    let Some(mpirun) = mpirun("the rank-invariance test of a relaxation without lists") else {
+        return;
+    };
+    let dir = tempdir();
+    // A box of 6: that of 3 has too few cell planes for 3 ranks.
+    let scene = wide_lognormal("2", "6,6,6");
+    ok(dir.path(), &[&scene[..], &["-o", "lists.h5"]].concat());
+    let reference = read(&dir.path().join("lists.h5"));
+    for ranks in 1..=3 {
+        let (with, without) = relax_peaks(dir.path(), &scene, ranks);
+        let name = format!("short{ranks}.h5");
+        let mut cmd = mpi_packgen(&mpirun, ranks);
+        cmd.args(scene).args(["--threads", "1", "-o", &name]);
+        cmd.env(
+            "PACKGEN_MEMORY_GIB",
+            node(ranks as f64 * (with + without) / 2.0 / 0.9),
+        );
+        let out = run_in(dir.path(), cmd);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{ranks} ranks: {stderr}");
+        assert!(
+            stderr.contains("candidate lists off"),
+            "{ranks} ranks: {stderr}"
+        );
+        let file = read(&dir.path().join(&name));
+        assert_eq!(file.n_ranks, ranks as u64);
+        assert_same_particles(&reference, &file, &format!("{ranks} ranks without lists"));
     }
 }

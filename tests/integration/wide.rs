@@ -11,7 +11,7 @@ use std::time::Instant;
 fn relax_wide(dir: &std::path::Path, seed: u64) -> String {
     let name = format!("wide{seed}.h5");
     let seed = seed.to_string();
-    let args = [&wide_lognormal(&seed)[..], &["-o", &name]].concat();
+    let args = [&wide_lognormal(&seed, "3,3,3")[..], &["-o", &name]].concat();
     let started = Instant::now();
     let out = ok(dir, &args);
     let file = read(&dir.join(&name));
