@@ -26,7 +26,11 @@ impl Relaxing {
         migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();
         let stats = forces::forces(plan, &particles, &mut work, &geo, seed).unwrap();
         Relaxing {
-            fire: fire::Fire::new(owned.len() as u64, lo),
+            fire: fire::Fire::new(
+                owned.len() as u64,
+                lo,
+                fire::first_step(lo == hi, false, false),
+            ),
             particles,
             work,
             geo,

@@ -367,7 +367,7 @@ mod tests {
     /// Every value survives the trip through the named `u64`s, bit for bit.
     #[test]
     fn state_round_trips_exactly() {
-        let mut fire = Fire::new(12_345, 0.37);
+        let mut fire = Fire::new(12_345, 0.37, 0.1);
         fire.dt = 0.123_456_789_012_345_67;
         fire.alpha = 1.0 / 3.0;
         fire.n_positive = 17;

@@ -15,8 +15,11 @@ use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use rayon::prelude::*;
 
-/// Initial time step (units: the energy's stiffness is 1 per contact).
+/// Initial time step (units: the energy's stiffness is 1 per contact), but
+/// see [`first_step`].
 const DT_START: f64 = 0.1;
+/// Initial time step of a quench of one radius (see [`first_step`]).
+const DT_START_QUENCH: f64 = 0.5;
 /// Largest time step.
 const DT_MAX: f64 = 0.5;
 /// Smallest time step.
@@ -85,6 +88,21 @@ impl<'a> InverseMass<'a> {
     }
 }
 
+/// FIRE's first time step. A quench of one radius (one descent from the
+/// placed spheres: no growth schedule, no settling under gravity) starts
+/// at [`DT_START_QUENCH`]: 10-15 % fewer iterations measured on the
+/// periodic 10^6 scene at 0.60 (223 to 192), the walled 10^5 at 0.58 (236
+/// to 201). Mixtures start at [`DT_START`]: from 0.5 the bimodal and
+/// uniform scenes took 7-10 % more (README, "FIRE's first time step"), and
+/// the walled growth scene's count is chaotic in any change of bits.
+pub(super) fn first_step(one_radius: bool, schedule: bool, gravity: bool) -> f64 {
+    if one_radius && !schedule && !gravity {
+        DT_START_QUENCH
+    } else {
+        DT_START
+    }
+}
+
 /// The integrator's global state (the same on every rank).
 #[derive(Debug, Clone)]
 pub(super) struct Fire {
@@ -113,14 +131,15 @@ struct Sums {
 }
 
 impl Fire {
-    /// A fresh integrator for `n_global` particles.
-    pub fn new(n_global: u64, r_min: f64) -> Self {
+    /// A fresh integrator for `n_global` particles, starting at time step
+    /// `dt` ([`first_step`]).
+    pub fn new(n_global: u64, r_min: f64, dt: f64) -> Self {
         // Each term gets at most 2^k, so a sum of n terms stays below 2^62
         // and two sums pack into one u128 without carries.
         let bits = 64 - n_global.max(1).leading_zeros();
         let k = 62 - bits as i32;
         Fire {
-            dt: DT_START,
+            dt,
             alpha: ALPHA_START,
             n_positive: 0,
             steps: 0,
@@ -256,23 +275,32 @@ impl Fire {
             .into_par_iter()
             .with_min_len(16)
             .map(|(cells, first, p, v, f)| {
-                let mut cc = plan.coords_of_local(cells.start);
+                let cc = plan.coords_of_local(cells.start);
+                // The centre of the row's cells, its coordinate along the
+                // row set per cell (kept in registers: writing one
+                // coordinate and reading the array back stalled the loop).
+                let mut centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
                 let (mut moved, mut outside, mut listed) = (0u64, 0.0f64, 0.0f64);
                 for (k, c) in cells.enumerate() {
-                    cc[axis] = k;
-                    let centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
+                    centre[axis] = g.lo[axis] + (k as f64 + 0.5) * g.h[axis];
                     for i in particles.cell(c) {
                         let j = i - first;
                         let (r, inv_m) = (particles.r(i), inv_mass.of(i));
-                        moved += mover.advance(&mut p[j], &mut v[j], &f[j], r, inv_m) as u64;
-                        let d = image.delta(&centre, &p[j]);
+                        let before = p[j];
+                        let x = mover.advance(before, &mut v[j], &f[j], r, inv_m);
+                        p[j] = x;
+                        moved += (x != before) as u64;
+                        // From the new centre by value: reading it back
+                        // from the store (three writes, one wider read)
+                        // missed the store forwarding.
+                        let d = image.delta(&centre, &x);
                         for a in 0..3 {
                             if geo.limited[a] {
                                 outside = outside.max(d[a].abs() - half[a]);
                             }
                         }
                         if let Some(single) = reference {
-                            listed = listed.max(single.moved2(&image, g.lo, i, &p[j]));
+                            listed = listed.max(single.moved2(&image, g.lo, i, &x));
                         }
                     }
                 }
@@ -318,22 +346,21 @@ struct Mover<'a> {
 }
 
 impl Mover<'_> {
-    /// Moves one particle of radius `r` (`1 / mass` `inv_m`) at `x` with
-    /// velocity `v32` under the force `f`; true when its centre changed.
+    /// The new centre of one particle of radius `r` (`1 / mass` `inv_m`)
+    /// at `x` with velocity `v32` (updated) under the force `f`.
     #[inline(always)]
     fn advance(
         &self,
-        x: &mut [f64; 3],
+        x: [f64; 3],
         v32: &mut [f32; 3],
         f: &[f32; 3],
         r: f64,
         inv_m: f64,
-    ) -> bool {
+    ) -> [f64; 3] {
         let (grid, hi, dt) = (self.grid, self.hi, self.dt);
         let f = f.map(f64::from);
         let mut v = v32.map(f64::from);
-        let start = *x;
-        let mut p = *x;
+        let mut p = x;
         if self.back {
             for a in 0..3 {
                 p[a] -= 0.5 * dt * v[a];
@@ -369,9 +396,8 @@ impl Mover<'_> {
                 }
             }
         }
-        *x = p;
         *v32 = v.map(|x| x as f32);
-        p != start
+        p
     }
 }
 

@@ -411,7 +411,9 @@ pub fn relax_with(
     // Bin exactly and sort by (cell, id) whatever the input's state, and
     // bring the halos up to date.
     migrate::rebin(plan, comm, particles, &mut work)?;
-    let fire = fire::Fire::new(n_global, r_min);
+    let one_radius = r_min == r_max;
+    let dt = fire::first_step(one_radius, schedule.is_some(), params.gravity.is_some());
+    let fire = fire::Fire::new(n_global, r_min, dt);
     let figures = (n_global, packing_fraction, params.seed);
     let mut m = descent::Minimiser::new(
         plan, comm, particles, work, geo, fire, clock, progress, figures,

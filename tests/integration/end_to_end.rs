@@ -222,6 +222,55 @@ fn dense_targets_switch_to_relaxation_and_hold() {
     assert_eq!(read(&dir.path().join("e.h5")).algorithm, "relax");
 }
 
+/// FIRE's first time step (`relax::fire::first_step`): 0.5 for a quench
+/// of one radius, 0.1 for a mixture, a growth schedule or gravity, as the
+/// first progress line of each run says.
+#[test]
+fn a_quench_of_one_radius_starts_at_half_a_time_unit() {
+    let dir = tempdir();
+    let base = ["--box", "14,12,12", "-o", "q.h5", "--force"];
+    let cases: [(&[&str], &str); 4] = [
+        (&["--periodic", "xyz", "--target-fraction", "0.6"], "0.500"),
+        (
+            &[
+                "--periodic",
+                "xyz",
+                "--target-fraction",
+                "0.6",
+                "--psd",
+                "uniform:0.8,1.0",
+            ],
+            "0.100",
+        ),
+        (
+            &[
+                "--periodic",
+                "xyz",
+                "--target-fraction",
+                "0.6",
+                "--growth-steps",
+                "3",
+            ],
+            "0.100",
+        ),
+        (&["--gravity", "z", "--target-fraction", "0.55"], "0.100"),
+    ];
+    for (extra, dt) in cases {
+        let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+        let out = ok(dir.path(), &args);
+        let text = String::from_utf8_lossy(&out.stderr).into_owned()
+            + &String::from_utf8_lossy(&out.stdout);
+        let first = text
+            .lines()
+            .find(|l| l.starts_with("relax: iteration 0:"))
+            .unwrap_or_else(|| panic!("{args:?}: no first progress line in\n{text}"));
+        assert!(
+            first.contains(&format!("time step {dt},")),
+            "{args:?}: {first}"
+        );
+    }
+}
+
 #[test]
 fn unconverged_relaxation_fails_without_a_file() {
     let dir = tempdir();

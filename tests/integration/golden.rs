@@ -45,7 +45,10 @@ fn dataset_hash(f: &PackingFile) -> u64 {
 /// theirs. Pinned again when the candidate store took 16-bit radius codes
 /// (`psd::RadiusCode`: every drawn radius snapped to an even grid of
 /// 65 536 radii, here at most 1.1e-5 away): the same 721 spheres are
-/// kept, their radii moved, and the hash with them.
+/// kept, their radii moved, and the hash with them. The mono relaxation
+/// pinned again when a quench of one radius took FIRE's first time step
+/// 0.5 instead of 0.1 (`relax::fire::first_step`): the same 289 spheres,
+/// other centres.
 const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
     (
         "walls, mono, algorithm 2",
@@ -91,7 +94,7 @@ const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
             "--seed",
             "13",
         ],
-        0x84c2_f69b_038b_d9d6,
+        0xf104_0acf_5865_a3ec,
         289,
     ),
 ];
