@@ -156,12 +156,19 @@ impl PairLaw {
         let (rif, zero_v) = (_mm256_set1_pd(ri), _mm256_setzero_pd());
         let contact_mono = _mm256_set1_pd(2.0 * ri * self.inflate);
         let (inv_r_min, eighth) = (_mm256_set1_pd(self.inv_r_min()), _mm256_set1_pd(0.125));
-        // A lane beyond the inflated contact (`d2 >= contact^2`) is then
-        // beyond the real contact after rounding too (`sqrt(d2) > sum`), so
-        // it neither counts as overlapping nor lowers `nearest` below `2 ri`
-        // nor raises `worst` above 0; the pair term is `+0` or `-0`, and
-        // adding either to a sum that started at `+0` changes no bit.
-        let skip_far = self.inflate >= 1.0 + 1e-9;
+        // A lane beyond the inflated contact, or beyond the group, adds a
+        // pair term of `+0` or `-0`; adding either to a sum that started
+        // at `+0` changes no bit, so every group adds its four lanes.
+        // Beyond the inflated contact a lane is beyond the real contact
+        // after rounding too (`sqrt(d2) > sum`): it neither counts as
+        // overlapping nor raises `worst` above 0, so a group without a
+        // pushing lane changes no bit and may be skipped.
+        // One radius skips none: mid-descent whether a group pushes is a
+        // coin toss, and the mispredictions cost more (4-5 % of a 10^6
+        // relaxation) than the skipped groups save. Among sizes most
+        // candidates of a large sphere are far (the skip saves 2-4 % on
+        // the lognormal box of 6).
+        let skip_far = !MONO && self.inflate >= 1.0 + 1e-9;
         let mut acc = [0.0f64; 3];
         // The order-free figures stay in vectors (a minimum, a maximum, a
         // count and an any: the same values whatever the lane order); only
@@ -209,13 +216,11 @@ impl PairLaw {
                 _mm256_mul_pd(sum, inflate)
             };
             let valid = VALID[m];
-            let inside = _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(contact, contact));
-            let pushing = _mm256_movemask_pd(_mm256_and_pd(inside, valid));
-            // No lane within the inflated contact: every term is an exact
-            // zero, no lane overlaps, none is coincident, and none is the
-            // nearest that matters (see `skip_far`), so the group changes
-            // no bit and is skipped (most groups, late in a descent).
-            if skip_far && pushing == 0 {
+            let inside = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_mul_pd(contact, contact)),
+                valid,
+            );
+            if skip_far && _mm256_movemask_pd(inside) == 0 {
                 continue;
             }
             let dist = _mm256_sqrt_pd(d2);
@@ -232,9 +237,10 @@ impl PairLaw {
             for k in 0..3 {
                 _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
             }
-            // In lane order; a lane beyond the contact adds an exact zero.
+            // In lane order; a lane beyond the contact or the group adds an
+            // exact zero.
             let [fx, fy, fz] = out;
-            for ((x, y), z) in fx.iter().zip(&fy).zip(&fz).take(m) {
+            for ((x, y), z) in fx.iter().zip(&fy).zip(&fz) {
                 acc[0] += x;
                 acc[1] += y;
                 acc[2] += z;
