@@ -30,7 +30,7 @@ pub enum Side {
 /// cut lies near `excess / total` of their range, and the bound starts at
 /// twice that and doubles until deleting every key below it reaches the
 /// target (the whole range at worst). At 1.43e8 spheres the cut deletes
-/// 0.06 % of them, and sorting every key took 17 s.
+/// 0.06 % of them, and the stage took 17 s when it sorted every key.
 pub fn run(
     plan: &Plan,
     particles: &Particles,
@@ -40,12 +40,16 @@ pub fn run(
     target_fixed: u128,
     side: Side,
 ) -> u64 {
+    const ALL: u128 = 1 << 64;
     let owned = particles.owned(plan);
     let box_volume = plan.grid.volume();
-    let key = |i: usize| mix(seed ^ salt::RANDOM_DELETE, particles.id[i]) as u128;
+    let key = |i: usize| mix(seed ^ salt::RANDOM_DELETE, particles.id[i]);
     let volume = |i: usize| volume_fixed(particles.r(i), box_volume);
     let states_now: &[u8] = states;
-    let kept_below = |i: usize, bound: u128| states_now[i] & state::DELETED == 0 && key(i) < bound;
+    // Still kept, and its key below `bound` (every key is below `ALL`).
+    let kept_below = |i: usize, bound: u128| {
+        states_now[i] & state::DELETED == 0 && (bound == ALL || (key(i) as u128) < bound)
+    };
     // Volume of the particles left whose key is below `bound` (global).
     let volume_below = |bound: u128| -> u128 {
         let local: u128 = owned
@@ -56,7 +60,6 @@ pub fn run(
             .sum();
         comm.sum_u128(local)
     };
-    const ALL: u128 = 1 << 64;
     let total = volume_below(ALL);
     let done = |remaining: u128| match side {
         Side::AtMost => remaining <= target_fixed,
@@ -74,7 +77,7 @@ pub fn run(
         .clone()
         .into_par_iter()
         .filter(|&i| kept_below(i, bound))
-        .map(|i| (key(i) as u64, volume(i), i as u32))
+        .map(|i| (key(i), volume(i), i as u32))
         .collect();
     keyed.par_sort_unstable_by_key(|k| (k.0, k.2));
     let mut prefix = Vec::with_capacity(keyed.len() + 1);
