@@ -291,6 +291,30 @@ fn relaxation_periodic_mono_062_is_rank_and_thread_invariant() {
     );
 }
 
+/// The quench of one radius (no growth schedule: FIRE's first time step
+/// 0.5, `relax::fire::first_step`) and its pair sum without the group skip.
+#[test]
+fn relaxation_periodic_mono_quench_060_is_rank_and_thread_invariant() {
+    let Some(mpirun) = mpirun("the relaxation (quench, 0.60) rank-invariance test") else {
+        return;
+    };
+    let args = [
+        "--box",
+        "14,12,12",
+        "--periodic",
+        "xyz",
+        "--target-fraction",
+        "0.6",
+    ];
+    assert_rank_invariant(
+        &mpirun,
+        "periodic, mono, quench to 0.60",
+        &args,
+        "1e-6",
+        &["relax"],
+    );
+}
+
 #[test]
 fn relaxation_walled_poly_055_is_rank_and_thread_invariant() {
     let Some(mpirun) = mpirun("the relaxation (walls, 0.55) rank-invariance test") else {
