@@ -4,9 +4,13 @@
 //!
 //! FIRE steers by three global sums: the power `P = F . v` and the norms
 //! `|F|`, `|v|` (mass-weighted, see [`mass`]). Float sums over ranks would
-//! depend on the split, so each particle's term is turned into a fixed-point
-//! integer relative to the global maximum term (an exact `max`), and the
-//! integers are summed (exactly). Every rank then sees the same bits.
+//! depend on the split, so each term is turned into a fixed-point integer
+//! relative to the global maximum term (an exact `max`), and the integers
+//! are summed (exactly). Every rank then sees the same bits. On the single
+//! grid the terms are the float sums of each row of cells, which the force
+//! pass adds up as it goes (a row is one rank's and one thread's, summed in
+//! store order), so the step reads no force or velocity for its sums; on
+//! levels of cells they are every particle's own.
 
 use super::forces::{self, Overlaps};
 use super::{Geometry, Work};
@@ -103,6 +107,17 @@ pub(super) fn first_step(one_radius: bool, schedule: bool, gravity: bool) -> f64
     }
 }
 
+/// The fixed-point value of a term `x` at scale `s`: at most `one`; NaN (0
+/// times an infinite scale) counts as 0.
+#[inline(always)]
+fn fixed(x: f64, s: f64, one: f64) -> u64 {
+    let y = x * s;
+    // In [0, one], `one` at most 2^61 (NaN converts to 0): through i64 the
+    // same value (truncated) as `as u64`, in a shorter sequence (the
+    // conversion to u64 took 2 % of a 10^4 relaxation's instructions).
+    (if y >= one { one } else { y }) as i64 as u64
+}
+
 /// The integrator's global state (the same on every rank).
 #[derive(Debug, Clone)]
 pub(super) struct Fire {
@@ -121,13 +136,13 @@ pub(super) struct Fire {
 
 /// Global mass-weighted sums of one step.
 #[derive(Debug, Clone, Copy)]
-struct Sums {
+pub(super) struct Sums {
     /// `sum F . v`.
-    power: f64,
+    pub power: f64,
     /// `sum |F|^2 / m`.
-    force2: f64,
+    pub force2: f64,
     /// `sum m |v|^2`.
-    vel2: f64,
+    pub vel2: f64,
 }
 
 impl Fire {
@@ -148,24 +163,25 @@ impl Fire {
         }
     }
 
-    /// Exact global sums of the owned particles' terms (`work.terms`, whose
-    /// local maxima are in `local`).
-    fn sums(&self, comm: &dyn Comm, particles: &Particles, work: &Work, local: &Overlaps) -> Sums {
+    /// Exact global sums of the owned particles' terms: of the force pass's
+    /// row sums when it made them (`work.row_sums`), else of every
+    /// particle's terms (whose local maxima are in `local`).
+    pub(super) fn sums(
+        &self,
+        comm: &dyn Comm,
+        particles: &Particles,
+        work: &Work,
+        local: &Overlaps,
+    ) -> Sums {
+        if work.rows_summed {
+            return self.sums_of_rows(comm, &work.row_sums);
+        }
         let fmax = comm.max_f64(local.max_force2);
         let vmax = comm.max_f64(local.max_vel2);
         let pmax = (fmax * vmax).sqrt();
         let one = self.one;
         let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
         let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
-        // At most `one`; NaN (0 times an infinite scale) counts as 0.
-        let fixed = |x: f64, s: f64| -> u64 {
-            let y = x * s;
-            // In [0, one], `one` at most 2^61 (NaN converts to 0): through
-            // i64 the same value (truncated) as `as u64`, in a shorter
-            // sequence (the conversion to u64 took 2 % of a 10^4
-            // relaxation's instructions).
-            (if y >= one { one } else { y }) as i64 as u64
-        };
         let o = work.owned.start;
         let inv_mass = InverseMass::new(particles, self.r_min);
         let (pos, neg, f2, v2) = work
@@ -176,14 +192,50 @@ impl Fire {
             .with_min_len(4096)
             .map(|(k, (f, v))| {
                 let t = forces::terms(f, v, inv_mass.of(o + k));
-                let p = fixed(t[0].abs(), sp);
+                let p = fixed(t[0].abs(), sp, one);
                 let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
-                (pos, neg, fixed(t[1], sf), fixed(t[2], sv))
+                (pos, neg, fixed(t[1], sf, one), fixed(t[2], sv, one))
             })
             .reduce(
                 || (0, 0, 0, 0),
                 |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
             );
+        self.total(comm, [pos, neg, f2, v2], [pmax, fmax, vmax])
+    }
+
+    /// [`Fire::sums`] from the sums of each row of cells (`F . v`, `|F|^2
+    /// / m`, `m |v|^2`; see [`forces::RowSums`]): the same fixed point, its
+    /// terms the rows' instead of the particles' (the force pass made them,
+    /// so the integrator reads no force or velocity for its sums).
+    fn sums_of_rows(&self, comm: &dyn Comm, rows: &[forces::RowSums]) -> Sums {
+        let local = rows
+            .iter()
+            .fold([0.0f64; 2], |m, r| [m[0].max(r[1]), m[1].max(r[2])]);
+        let (fmax, vmax) = comm.max_f64_pair(local[0], local[1]);
+        // |F . v| <= sqrt(|F|^2 / m . m |v|^2) row by row (Cauchy-Schwarz).
+        let pmax = (fmax * vmax).sqrt();
+        let one = self.one;
+        let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
+        let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
+        let (pos, neg, f2, v2) = rows.iter().fold((0, 0, 0, 0), |a, r| {
+            let p = fixed(r[0].abs(), sp, one);
+            let (pos, neg) = if r[0] >= 0.0 { (p, 0) } else { (0, p) };
+            (
+                a.0 + pos,
+                a.1 + neg,
+                a.2 + fixed(r[1], sf, one),
+                a.3 + fixed(r[2], sv, one),
+            )
+        });
+        self.total(comm, [pos, neg, f2, v2], [pmax, fmax, vmax])
+    }
+
+    /// The global sums from the local fixed-point ones (`pos`, `neg`, `f2`,
+    /// `v2`) and their scales (`pmax`, `fmax`, `vmax`).
+    fn total(&self, comm: &dyn Comm, local: [u64; 4], scales: [f64; 3]) -> Sums {
+        let [pos, neg, f2, v2] = local;
+        let [pmax, fmax, vmax] = scales;
+        let one = self.one;
         let pack = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
         let split = |x: u128| ((x >> 64) as u64, x as u64);
         let (pos, neg) = split(comm.sum_u128(pack(pos, neg)));

@@ -270,6 +270,11 @@ struct Work {
     levels: Option<crate::levels::Levels>,
     /// The copies and index a pass with levels works on.
     wide: forces::Wide,
+    /// The last force pass's sums of the FIRE terms, row of cells by row
+    /// of cells (the owned rows, in order), when `rows_summed`; else the
+    /// integrator sums the terms of every particle itself.
+    row_sums: Vec<forces::RowSums>,
+    rows_summed: bool,
 }
 
 impl Work {
@@ -286,6 +291,8 @@ impl Work {
             lists: forces::Lists::default(),
             levels: None,
             wide: forces::Wide::default(),
+            row_sums: Vec::new(),
+            rows_summed: false,
         }
     }
 }

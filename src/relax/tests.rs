@@ -520,3 +520,86 @@ fn long_rows_fit_their_list_budget() {
     assert!(r.list_builds() > 30, "{} list builds", r.list_builds());
     assert_eq!(r.rows_over_budget(), early, "rows over budget late");
 }
+
+/// The force pass sums the FIRE terms row of cells by row of cells (the
+/// bits of adding each row's terms in store order), on the single grid
+/// only, and the integrator's fixed-point totals of those row sums agree
+/// with its totals of every particle's terms and with plain float sums
+/// (to 1e-9 of the sum of the magnitudes: each is an exact sum of terms
+/// rounded to about 2^-40 of the largest).
+#[test]
+fn the_force_pass_sums_the_fire_terms_row_by_row() {
+    let wide_psd = "lognormal:0.05,0.6";
+    for (sizes, len) in [
+        ("1", [12.0, 10.0, 11.0]),
+        ("uniform:0.5,1", [12.0, 10.0, 11.0]),
+        (wide_psd, [6.0, 5.0, 5.5]),
+    ] {
+        let mut s = place([0.0; 3], len, [true, false, true], sizes, 0.6, 3);
+        let plan = &s.plan;
+        let owned = s.particles.owned(plan);
+        let (lo, hi) = radius_range(plan, &Local, &s.particles);
+        let geo = Geometry::new(plan, lo, hi, 1.0);
+        // Velocities of both signs and several sizes, so that the power
+        // has terms of both signs.
+        let vel: Vec<[f32; 3]> = (0..owned.len())
+            .map(|k| {
+                let x = k as f32;
+                [(0.37 * x).sin(), (0.11 * x).cos(), (0.05 * x).sin() * 3.0].map(|v| 0.01 * v)
+            })
+            .collect();
+        let mut work = Work::new(owned.clone(), vel);
+        work.levels = choose_levels(plan, &Local, &s.particles, hi);
+        let wide = work.levels.is_some();
+        assert_eq!(wide, sizes == wide_psd, "{sizes}");
+        migrate::rebin(plan, &Local, &mut s.particles, &mut work).unwrap();
+        let local = forces::forces(plan, &s.particles, &mut work, &geo, 7).unwrap();
+        assert_eq!(work.rows_summed, !wide, "{sizes}");
+        let inv = fire::InverseMass::new(&s.particles, lo);
+        let o = owned.start;
+        let term = |i: usize| forces::terms(&work.force[i - o], &work.vel[i - o], inv.of(i));
+        if !wide {
+            let rows = forces::rows(plan, &s.particles);
+            assert_eq!(rows.len(), work.row_sums.len());
+            for ((_, members), got) in rows.iter().zip(&work.row_sums) {
+                let mut want = [0.0f64; 3];
+                for i in members.clone() {
+                    for (w, t) in want.iter_mut().zip(term(i)) {
+                        *w += t;
+                    }
+                }
+                assert_eq!(want.map(f64::to_bits), got.map(f64::to_bits), "{sizes}");
+            }
+        }
+        let mut plain = [0.0f64; 3];
+        let mut magnitude = [0.0f64; 3];
+        for i in owned.clone() {
+            for (k, t) in term(i).into_iter().enumerate() {
+                plain[k] += t;
+                magnitude[k] += t.abs();
+            }
+        }
+        let f = fire::Fire::new(owned.len() as u64, lo, 0.1);
+        let by_particle = {
+            let rows_summed = std::mem::replace(&mut work.rows_summed, false);
+            let sums = f.sums(&Local, &s.particles, &work, &local);
+            work.rows_summed = rows_summed;
+            sums
+        };
+        let used = f.sums(&Local, &s.particles, &work, &local);
+        for (sums, what) in [(by_particle, "particles"), (used, "the pass's")] {
+            let got = [sums.power, sums.force2, sums.vel2];
+            for k in 0..3 {
+                let err = (got[k] - plain[k]).abs();
+                assert!(
+                    err <= 1e-9 * magnitude[k],
+                    "{sizes}, {what} sums, term {k}: {got:?} against {plain:?}"
+                );
+            }
+        }
+        assert!(
+            plain[0] != 0.0 && magnitude[0] > plain[0].abs(),
+            "{plain:?}"
+        );
+    }
+}

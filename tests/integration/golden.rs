@@ -48,7 +48,11 @@ fn dataset_hash(f: &PackingFile) -> u64 {
 /// kept, their radii moved, and the hash with them. The mono relaxation
 /// pinned again when a quench of one radius took FIRE's first time step
 /// 0.5 instead of 0.1 (`relax::fire::first_step`): the same 289 spheres,
-/// other centres.
+/// other centres. And again when FIRE's sums on the single grid became
+/// fixed-point sums of the rows' float sums, made by the force pass
+/// (`relax::forces::RowSums`), instead of fixed-point sums of every
+/// particle's terms: the power and norms round differently, so the
+/// descent takes other steps (the same 289 spheres, other centres).
 const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
     (
         "walls, mono, algorithm 2",
@@ -94,7 +98,7 @@ const GOLDEN: [(&str, &[&str], u64, usize); 3] = [
             "--seed",
             "13",
         ],
-        0xf104_0acf_5865_a3ec,
+        0xe3a4_bd29_91c4_b29c,
         289,
     ),
 ];

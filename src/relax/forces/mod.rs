@@ -162,6 +162,9 @@ pub(super) fn forces(
     seed: u64,
 ) -> crate::Result<Overlaps> {
     if let Some(levels) = work.levels.take() {
+        // Its chunks of particles depend on the split: the integrator sums
+        // the terms particle by particle.
+        work.rows_summed = false;
         let stats = levels::forces_levels(plan, particles, work, geo, seed, &levels);
         work.levels = Some(levels);
         return stats;
@@ -256,7 +259,7 @@ fn forces_with<const MONO: bool>(
         Mode::Reuse => std::mem::take(&mut work.lists.row_ok),
         _ => vec![true; items.len()],
     };
-    let results: Vec<(Overlaps, bool)> = items
+    let results: Vec<(Overlaps, bool, RowSums)> = items
         .into_par_iter()
         .zip(slices)
         .zip(stretches)
@@ -280,6 +283,9 @@ fn forces_with<const MONO: bool>(
     let stats = results
         .iter()
         .fold(Overlaps::default(), |a, b| a.merge(b.0));
+    work.row_sums.clear();
+    work.row_sums.extend(results.iter().map(|r| r.2));
+    work.rows_summed = true;
     match mode {
         Mode::Build => work
             .lists
@@ -289,6 +295,13 @@ fn forces_with<const MONO: bool>(
     }
     Ok(stats)
 }
+
+/// A row of cells' sums of its particles' FIRE terms ([`terms`]), in store
+/// order: `F . v`, `|F|^2 / m`, `m |v|^2`. A row is owned by one rank and
+/// summed by one thread in the same order on any split, so its sums are
+/// the same bits on any number of ranks and threads (the integrator turns
+/// them into exact fixed-point sums).
+pub(super) type RowSums = [f64; 3];
 
 /// One particle's pair sum: force, largest real overlap (relative),
 /// overlapping pair ends, and whether a candidate sits on its centre (see
@@ -336,14 +349,15 @@ impl Row<'_> {
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
-    ) -> (Overlaps, bool) {
+    ) -> (Overlaps, bool, RowSums) {
         self.run::<MONO>(mode, hits, list, cells, members, out)
     }
 
     /// Forces on the particles of the row `cells` (store range `members`)
     /// into `out`. `hits`: scratch; `list`: the row's stretch of the
     /// candidate lists, entries and counts (read, or rebuilt, by the pass's
-    /// mode). Also returns whether a build overflowed the stretch.
+    /// mode). Also returns whether a build overflowed the stretch, and the
+    /// row's sums of the FIRE terms.
     #[inline(always)]
     fn run<const MONO: bool>(
         &self,
@@ -353,11 +367,12 @@ impl Row<'_> {
         cells: Range<usize>,
         members: Range<usize>,
         out: &mut [[f32; 3]],
-    ) -> (Overlaps, bool) {
+    ) -> (Overlaps, bool, RowSums) {
         let (entries, counts) = list;
         let mut overflow = false;
         let (law, plan, particles, pos) = (self.law, self.plan, self.particles, self.exact.pos);
         let mut stats = Overlaps::default();
+        let mut sums = [0.0f64; 3];
         let near = Neighbourhood::of_row(plan, cells.start);
         let mut cc = plan.coords_of_local(cells.start);
         let d = plan.grid.order[2];
@@ -441,16 +456,21 @@ impl Row<'_> {
                     }
                 };
                 let sum = law.sum_any::<MONO>(folded, e, found, pos[i], ri);
-                self.finish::<MONO>(&mut stats, c, i, sum, inv_m, &mut out[i - members.start]);
+                let t =
+                    self.finish::<MONO>(&mut stats, c, i, sum, inv_m, &mut out[i - members.start]);
+                for (s, t) in sums.iter_mut().zip(t) {
+                    *s += t;
+                }
             }
         }
-        (self.scaled::<MONO>(stats), overflow)
+        let (stats, sums) = self.scaled::<MONO>(stats, sums);
+        (stats, overflow, sums)
     }
 
     /// Takes up particle `i`'s (of cell `c`) pair sum `sum`: its force
     /// into `out` (the slow sum when a candidate sits on its centre), its
-    /// figures into `stats`. One radius: the maxima of `|F|^2` and `|v|^2`
-    /// unscaled (see [`Row::scaled`]).
+    /// figures into `stats`; returns its FIRE terms. One radius: the maxima
+    /// and terms of `|F|^2` and `|v|^2` unscaled (see [`Row::scaled`]).
     #[inline(always)]
     fn finish<const MONO: bool>(
         &self,
@@ -460,7 +480,7 @@ impl Row<'_> {
         sum: PairSum,
         inv_m: f64,
         out: &mut [f32; 3],
-    ) {
+    ) -> [f64; 3] {
         let (mut acc, worst, ends, coincident) = sum;
         if coincident {
             acc = (self.law).slow(self.plan, self.particles, self.exact.pos, c, i, self.seed);
@@ -473,16 +493,23 @@ impl Row<'_> {
         stats.pair_ends += ends;
         stats.max_force2 = stats.max_force2.max(t[1]);
         stats.max_vel2 = stats.max_vel2.max(t[2]);
+        t
     }
 
     /// A row's figures from [`Row::finish`]: with one radius the maxima
-    /// scaled by the one mass (rounding is monotonic, so the same bits as
-    /// the maxima of the scaled terms).
-    fn scaled<const MONO: bool>(&self, mut stats: Overlaps) -> Overlaps {
+    /// and the sums scaled by the one mass (rounding is monotonic, so the
+    /// maxima are the same bits as the maxima of the scaled terms).
+    fn scaled<const MONO: bool>(
+        &self,
+        mut stats: Overlaps,
+        mut sums: RowSums,
+    ) -> (Overlaps, RowSums) {
         if let (true, Some(inv_m)) = (MONO, self.inv_mass.uniform()) {
             stats.max_force2 *= inv_m;
             stats.max_vel2 /= inv_m;
+            sums[1] *= inv_m;
+            sums[2] /= inv_m;
         }
-        stats
+        (stats, sums)
     }
 }
