@@ -118,6 +118,49 @@ fn fixed(x: f64, s: f64, one: f64) -> u64 {
     (if y >= one { one } else { y }) as i64 as u64
 }
 
+/// The fixed point of one step's sums: each term `F . v`, `|F|^2 / m`,
+/// `m |v|^2` relative to the global largest (`|F . v|` to `sqrt(fmax
+/// vmax)`, its bound by Cauchy-Schwarz), `one` at most.
+struct FixedPoint {
+    one: f64,
+    /// The largest terms: `pmax`, `fmax`, `vmax`.
+    max: [f64; 3],
+    /// `one / max` (0 for a largest term of 0).
+    scale: [f64; 3],
+}
+
+impl FixedPoint {
+    fn new(one: f64, (fmax, vmax): (f64, f64)) -> Self {
+        let max = [(fmax * vmax).sqrt(), fmax, vmax];
+        let scale = max.map(|s| if s > 0.0 { one / s } else { 0.0 });
+        FixedPoint { one, max, scale }
+    }
+
+    /// The terms `t` as `[positive power, negative power, force, velocity]`.
+    #[inline(always)]
+    fn of(&self, t: &[f64; 3]) -> [u64; 4] {
+        let (one, s) = (self.one, self.scale);
+        let p = fixed(t[0].abs(), s[0], one);
+        let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
+        [pos, neg, fixed(t[1], s[1], one), fixed(t[2], s[2], one)]
+    }
+
+    /// The global sums from the local fixed-point ones.
+    fn total(&self, comm: &dyn Comm, local: [u64; 4]) -> Sums {
+        let [pos, neg, f2, v2] = local;
+        let ([pmax, fmax, vmax], one) = (self.max, self.one);
+        let pack = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
+        let split = |x: u128| ((x >> 64) as u64, x as u64);
+        let (pos, neg) = split(comm.sum_u128(pack(pos, neg)));
+        let (f2, v2) = split(comm.sum_u128(pack(f2, v2)));
+        Sums {
+            power: (pos as i128 - neg as i128) as f64 / one * pmax,
+            force2: f2 as f64 / one * fmax,
+            vel2: v2 as f64 / one * vmax,
+        }
+    }
+}
+
 /// The integrator's global state (the same on every rank).
 #[derive(Debug, Clone)]
 pub(super) struct Fire {
@@ -173,78 +216,32 @@ impl Fire {
         work: &Work,
         local: &Overlaps,
     ) -> Sums {
+        let add = |a: [u64; 4], b: [u64; 4]| [0, 1, 2, 3].map(|k| a[k] + b[k]);
         if work.rows_summed {
-            return self.sums_of_rows(comm, &work.row_sums);
+            // The rows' sums as the terms (see [`forces::RowSums`]).
+            let rows = &work.row_sums;
+            let local = rows
+                .iter()
+                .fold([0.0f64; 2], |m, r| [m[0].max(r[1]), m[1].max(r[2])]);
+            let point = FixedPoint::new(self.one, comm.max_f64_pair(local[0], local[1]));
+            let sums = rows.iter().fold([0; 4], |a, r| add(a, point.of(r)));
+            return point.total(comm, sums);
         }
-        let fmax = comm.max_f64(local.max_force2);
-        let vmax = comm.max_f64(local.max_vel2);
-        let pmax = (fmax * vmax).sqrt();
-        let one = self.one;
-        let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
-        let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
+        let point = FixedPoint::new(
+            self.one,
+            comm.max_f64_pair(local.max_force2, local.max_vel2),
+        );
         let o = work.owned.start;
         let inv_mass = InverseMass::new(particles, self.r_min);
-        let (pos, neg, f2, v2) = work
+        let sums = work
             .force
             .par_iter()
             .zip(work.vel.par_iter())
             .enumerate()
             .with_min_len(4096)
-            .map(|(k, (f, v))| {
-                let t = forces::terms(f, v, inv_mass.of(o + k));
-                let p = fixed(t[0].abs(), sp, one);
-                let (pos, neg) = if t[0] >= 0.0 { (p, 0) } else { (0, p) };
-                (pos, neg, fixed(t[1], sf, one), fixed(t[2], sv, one))
-            })
-            .reduce(
-                || (0, 0, 0, 0),
-                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
-            );
-        self.total(comm, [pos, neg, f2, v2], [pmax, fmax, vmax])
-    }
-
-    /// [`Fire::sums`] from the sums of each row of cells (`F . v`, `|F|^2
-    /// / m`, `m |v|^2`; see [`forces::RowSums`]): the same fixed point, its
-    /// terms the rows' instead of the particles' (the force pass made them,
-    /// so the integrator reads no force or velocity for its sums).
-    fn sums_of_rows(&self, comm: &dyn Comm, rows: &[forces::RowSums]) -> Sums {
-        let local = rows
-            .iter()
-            .fold([0.0f64; 2], |m, r| [m[0].max(r[1]), m[1].max(r[2])]);
-        let (fmax, vmax) = comm.max_f64_pair(local[0], local[1]);
-        // |F . v| <= sqrt(|F|^2 / m . m |v|^2) row by row (Cauchy-Schwarz).
-        let pmax = (fmax * vmax).sqrt();
-        let one = self.one;
-        let scale = |s: f64| if s > 0.0 { one / s } else { 0.0 };
-        let (sp, sf, sv) = (scale(pmax), scale(fmax), scale(vmax));
-        let (pos, neg, f2, v2) = rows.iter().fold((0, 0, 0, 0), |a, r| {
-            let p = fixed(r[0].abs(), sp, one);
-            let (pos, neg) = if r[0] >= 0.0 { (p, 0) } else { (0, p) };
-            (
-                a.0 + pos,
-                a.1 + neg,
-                a.2 + fixed(r[1], sf, one),
-                a.3 + fixed(r[2], sv, one),
-            )
-        });
-        self.total(comm, [pos, neg, f2, v2], [pmax, fmax, vmax])
-    }
-
-    /// The global sums from the local fixed-point ones (`pos`, `neg`, `f2`,
-    /// `v2`) and their scales (`pmax`, `fmax`, `vmax`).
-    fn total(&self, comm: &dyn Comm, local: [u64; 4], scales: [f64; 3]) -> Sums {
-        let [pos, neg, f2, v2] = local;
-        let [pmax, fmax, vmax] = scales;
-        let one = self.one;
-        let pack = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
-        let split = |x: u128| ((x >> 64) as u64, x as u64);
-        let (pos, neg) = split(comm.sum_u128(pack(pos, neg)));
-        let (f2, v2) = split(comm.sum_u128(pack(f2, v2)));
-        Sums {
-            power: (pos as i128 - neg as i128) as f64 / one * pmax,
-            force2: f2 as f64 / one * fmax,
-            vel2: v2 as f64 / one * vmax,
-        }
+            .map(|(k, (f, v))| point.of(&forces::terms(f, v, inv_mass.of(o + k))))
+            .reduce(|| [0; 4], add);
+        point.total(comm, sums)
     }
 
     /// One FIRE step of the owned particles from the forces in `work.force`,
