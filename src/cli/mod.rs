@@ -140,8 +140,9 @@ pub struct Cli {
     #[arg(long, value_name = "N")]
     pub count: Option<f64>,
     /// Relaxation: grow the spheres to their radii in N steps, an integer in [0, 1000000];
-    /// more steps is a slower growth and a denser jam, 0 places them at their final radii
-    /// [default: 0 up to a target of 0.60, more steps the higher the target].
+    /// more steps is a slower growth and a denser jam (the spheres are shaken at random
+    /// while they grow), 0 places them at their final radii [default: 0 up to a target
+    /// of 0.625 (0.60 with a wall), 25 up to 0.64, 200 up to 0.655, more above].
     #[arg(long, value_name = "N")]
     pub growth_steps: Option<i64>,
     /// Relaxation: let the spheres settle under gravity onto the lower wall of AXIS (x, y

@@ -20,7 +20,7 @@ impl Relaxing {
     pub fn new(plan: &Plan, comm: &dyn Comm, mut particles: Particles, seed: u64) -> Self {
         let owned = particles.owned(plan);
         let (lo, hi) = radius_range(plan, comm, &particles);
-        let geo = Geometry::new(plan, lo, hi, 1.0);
+        let geo = Geometry::new(plan, lo, hi, 1.0, 1);
         let mut work = Work::new(owned.clone(), vec![[0.0; 3]; owned.len()]);
         work.levels = choose_levels(plan, comm, &particles, hi);
         migrate::rebin(plan, comm, &mut particles, &mut work).unwrap();

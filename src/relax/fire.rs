@@ -292,6 +292,11 @@ impl Fire {
             keep: (1.0 - self.alpha) * (1.0 - DAMPING),
             step: geo.step,
             scale: geo.scale,
+            shake: Shake::new(
+                super::growth::shake(geo.scale, plan.grid.periodic.iter().all(|&p| p)),
+                geo.seed,
+                self.steps,
+            ),
         };
         let inv_mass = InverseMass::new(particles, self.r_min);
         let rows = forces::rows(plan, particles);
@@ -336,7 +341,7 @@ impl Fire {
                         let j = i - first;
                         let (r, inv_m) = (particles.r(i), inv_mass.of(i));
                         let before = p[j];
-                        let x = mover.advance(before, &mut v[j], &f[j], r, inv_m);
+                        let x = mover.advance(before, &mut v[j], &f[j], r, inv_m, particles.id[i]);
                         p[j] = x;
                         moved += (x != before) as u64;
                         // From the new centre by value: reading it back
@@ -392,11 +397,51 @@ struct Mover<'a> {
     keep: f64,
     step: f64,
     scale: f64,
+    shake: Shake,
+}
+
+/// Salt of the shake's displacements (distinct from the other salts).
+const SALT_SHAKE: u64 = 0x5348_414b_4547_524f;
+
+/// The random displacements of one step of a growth schedule
+/// ([`super::growth::shake`]): a pure function of the seed, the step and a
+/// sphere's id, so the same bits on any rank.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Shake {
+    /// Largest displacement along an axis, relative to the grown radius
+    /// (0: none).
+    amplitude: f64,
+    /// The step's key (seed and step count).
+    key: u64,
+}
+
+impl Shake {
+    /// The shake of FIRE step `step` with largest displacement `amplitude`
+    /// ([`super::growth::shake`]).
+    pub(super) fn new(amplitude: f64, seed: u64, step: u64) -> Self {
+        Shake {
+            amplitude,
+            key: crate::rng::mix(seed ^ SALT_SHAKE, step),
+        }
+    }
+
+    /// The displacement of the sphere `id` of grown radius `r` (uniform
+    /// in `[-a r, a r)` along each axis, 53 random bits each).
+    #[inline]
+    pub(super) fn of(&self, id: u64, r: f64) -> [f64; 3] {
+        let reach = self.amplitude * r;
+        let mut h = crate::rng::mix(self.key, id);
+        [0, 1, 2].map(|_| {
+            h = crate::rng::splitmix64(h);
+            let u = (h >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0;
+            reach * u
+        })
+    }
 }
 
 impl Mover<'_> {
-    /// The new centre of one particle of radius `r` (`1 / mass` `inv_m`)
-    /// at `x` with velocity `v32` (updated) under the force `f`.
+    /// The new centre of one particle `id` of radius `r` (`1 / mass`
+    /// `inv_m`) at `x` with velocity `v32` (updated) under the force `f`.
     #[inline(always)]
     fn advance(
         &self,
@@ -405,6 +450,7 @@ impl Mover<'_> {
         f: &[f32; 3],
         r: f64,
         inv_m: f64,
+        id: u64,
     ) -> [f64; 3] {
         let (grid, hi, dt) = (self.grid, self.hi, self.dt);
         let f = f.map(f64::from);
@@ -429,6 +475,14 @@ impl Mover<'_> {
             for a in 0..3 {
                 d[a] *= s;
                 v[a] *= s;
+            }
+        }
+        // The shake moves the sphere, not its velocity: the next step's
+        // dynamics see only the forces it causes.
+        if self.shake.amplitude > 0.0 {
+            let e = self.shake.of(id, r * self.scale);
+            for a in 0..3 {
+                d[a] += e[a];
             }
         }
         // Periodic axes wrap into [lo, hi); walls hold the (grown)

@@ -25,7 +25,13 @@
 //! whole packing), and falls in `n` equal steps to 1. Each step runs FIRE
 //! for at most [`STEP_ITERATIONS`] iterations, keeping its velocities and
 //! time step, so the packing flows while the nominal diameter contracts
-//! (Jodrey-Tory's outer diameter). The true packing is the overlap-free
+//! (Jodrey-Tory's outer diameter). While the factor is above 1 every step
+//! in a periodic box also shakes each sphere by a random displacement of up
+//! to [`SHAKE`] of its grown radius along each axis ([`shake`]): without it the contraction
+//! is a pure descent, which jams near 0.640 for one size (0.6354 at 0.645
+//! with 50 steps, 0.6496 for uniform(0.5, 1) at 0.655); shaken, the
+//! packing keeps rearranging as in a hot fluid and reaches 0.645 and 0.655
+//! (README, "Growth to random close packing"). The true packing is the overlap-free
 //! one the centres hold, at the factor [`overlap_free_scale`]
 //! (`s (1 - w / 2)`, `w` the largest overlap relative to the smaller
 //! radius: Jodrey-Tory's inner diameter); once it reaches 1 the requested
@@ -67,6 +73,28 @@ pub const GROW_ABOVE_WALLS: f64 = 0.60;
 /// [`STEP_ITERATIONS`]).
 pub const LOOSE_TOLERANCE: f64 = 1e-2;
 
+/// The shake of a growth step: each sphere's step gets a random
+/// displacement, uniform in `[-SHAKE s r, SHAKE s r]` along each axis
+/// (`s r` its grown radius), while the factor `s` is above 1. Measured on
+/// 10 101 periodic spheres at 0.645 with 200 steps: 0.05 converged after
+/// 95 778 iterations, 0.1 after 13 386, 0.2 jammed at 0.6233.
+pub const SHAKE: f64 = 0.1;
+
+/// The shake (relative to the grown radius) of a step at growth factor
+/// `scale` in a box `periodic` along every axis: [`SHAKE`] while the factor
+/// is above 1, none at 1 (the final descent, and every relaxation without a
+/// schedule). None with a wall: there the shaken spheres order in layers
+/// (9 473 spheres at 0.62 in a walled box of 40: 37 % crystal-like within
+/// 3 radii of a wall against 16 % unshaken, `tests/tools/crystallinity.py`),
+/// and the unshaken schedule meets the walled targets.
+pub fn shake(scale: f64, periodic: bool) -> f64 {
+    if scale > 1.0 && periodic {
+        SHAKE
+    } else {
+        0.0
+    }
+}
+
 /// Largest number of FIRE iterations of one growth step.
 pub const STEP_ITERATIONS: u64 = 50;
 
@@ -78,8 +106,12 @@ pub const MAX_STEPS: u64 = 1_000_000;
 
 /// Steps chosen for a target packing fraction: none up to [`GROW_ABOVE`]
 /// ([`GROW_ABOVE_WALLS`] unless `periodic` along every axis), 25 up to
-/// 0.64, then twice as many for every 0.005 more (a slower contraction
-/// jams denser), at most [`MAX_STEPS`].
+/// 0.64, 200 above it up to 0.655, then twice as many for every 0.005 more
+/// (a slower contraction jams denser), at most [`MAX_STEPS`]. Shaken
+/// ([`SHAKE`]), 10 101 periodic spheres at 0.645 jammed at 0.6431 with 50
+/// steps, converged in 75 s with 100 and in 33 s with 200 (the shorter
+/// final descent); uniform(0.5, 1) and lognormal(1, 0.25) converge at
+/// 0.655 with 200.
 pub fn auto_steps(target: f64, periodic: bool) -> u64 {
     if target
         <= if periodic {
@@ -90,9 +122,12 @@ pub fn auto_steps(target: f64, periodic: bool) -> u64 {
     {
         0
     } else {
-        let doublings = ((target - 0.64) / 0.005).max(0.0);
+        if target <= 0.64 {
+            return 25;
+        }
+        let doublings = ((target - 0.655) / 0.005).max(0.0);
         // `libm`'s power, not the C library's (the same count everywhere).
-        (25.0 * libm::pow(2.0, doublings))
+        (200.0 * libm::pow(2.0, doublings))
             .round()
             .min(MAX_STEPS as f64) as u64
     }
@@ -222,6 +257,10 @@ mod tests {
             assert!(auto_steps(0.645, periodic) > auto_steps(0.64, periodic));
             assert!(auto_steps(0.66, periodic) > auto_steps(0.655, periodic));
             assert!(auto_steps(0.74, periodic) <= MAX_STEPS);
+            // The shaken contraction's measured rates (README).
+            assert_eq!(auto_steps(0.64, periodic), 25);
+            assert_eq!(auto_steps(0.645, periodic), 200);
+            assert_eq!(auto_steps(0.655, periodic), 200);
         }
         assert_eq!(auto_steps(0.62, true), 0);
         assert!(auto_steps(0.61, false) > 0);

@@ -189,6 +189,8 @@ struct Geometry {
     step: f64,
     /// Growth factor: the pair law and the walls see radii `scale * r`.
     scale: f64,
+    /// Seed of the growth schedule's shake ([`fire::Shake`]).
+    seed: u64,
     /// Gravity while a bed settles: the axis, and the weight of a sphere
     /// of the smallest radius (weights grow as `r^3`), pulling towards the
     /// axis' lower wall.
@@ -203,8 +205,8 @@ const STEP: f64 = 0.1;
 
 impl Geometry {
     /// The lengths for radii between `r_min` and `r_max` that the pair law
-    /// sees scaled by at most `s_max`.
-    fn new(plan: &Plan, r_min: f64, r_max: f64, s_max: f64) -> Self {
+    /// sees scaled by at most `s_max`, for a relaxation of seed `seed`.
+    fn new(plan: &Plan, r_min: f64, r_max: f64, s_max: f64, seed: u64) -> Self {
         let g = &plan.grid;
         // Along an axis of at most two cells (three, periodic) every cell
         // neighbours every other, so no drift can hide a pair there.
@@ -227,6 +229,7 @@ impl Geometry {
             r_max,
             step: STEP,
             scale: 1.0,
+            seed,
             gravity: None,
         }
     }
@@ -408,7 +411,13 @@ pub fn relax_with(
         });
     }
     let schedule = growth::Schedule::new(params.growth_steps, packing_fraction);
-    let geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
+    let geo = Geometry::new(
+        plan,
+        r_min,
+        r_max,
+        schedule.map_or(1.0, |s| s.start),
+        params.seed,
+    );
     large_blocks_mapped();
     let mut work = Work::new(owned.clone(), Vec::new());
     work.lists.disabled = !params.lists;
@@ -453,7 +462,13 @@ pub fn resume(
     *particles = store;
     let (r_min, r_max) = radius_range(plan, comm, particles);
     let schedule = growth::Schedule::new(params.growth_steps, state.fraction);
-    let mut geo = Geometry::new(plan, r_min, r_max, schedule.map_or(1.0, |s| s.start));
+    let mut geo = Geometry::new(
+        plan,
+        r_min,
+        r_max,
+        schedule.map_or(1.0, |s| s.start),
+        params.seed,
+    );
     geo.scale = state.scale;
     large_blocks_mapped();
     let mut work = Work::new(particles.owned(plan), Vec::new());

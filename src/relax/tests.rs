@@ -539,7 +539,7 @@ fn the_force_pass_sums_the_fire_terms_row_by_row() {
         let plan = &s.plan;
         let owned = s.particles.owned(plan);
         let (lo, hi) = radius_range(plan, &Local, &s.particles);
-        let geo = Geometry::new(plan, lo, hi, 1.0);
+        let geo = Geometry::new(plan, lo, hi, 1.0, 1);
         // Velocities of both signs and several sizes, so that the power
         // has terms of both signs.
         let vel: Vec<[f32; 3]> = (0..owned.len())
@@ -602,4 +602,34 @@ fn the_force_pass_sums_the_fire_terms_row_by_row() {
             "{plain:?}"
         );
     }
+}
+
+/// The growth schedule's shake: at most `SHAKE` of the grown radius along
+/// each axis, spread over that range, a pure function of (seed, step, id),
+/// and nothing at factor 1 (the final descent, every quench) or with a wall.
+#[test]
+fn the_shake_is_bounded_and_a_function_of_seed_step_and_id() {
+    let r = 0.7;
+    let a = growth::shake(1.01, true);
+    assert_eq!(a, growth::SHAKE);
+    assert_eq!(growth::shake(1.0, true), 0.0);
+    assert_eq!(growth::shake(1.01, false), 0.0);
+    let shake = fire::Shake::new(a, 3, 40);
+    let reach = growth::SHAKE * r;
+    let all: Vec<[f64; 3]> = (0..20_000u64).map(|id| shake.of(id, r)).collect();
+    for e in &all {
+        assert!(e.iter().all(|x| x.abs() <= reach), "{e:?}");
+    }
+    let axis = |a: usize| all.iter().map(move |e| e[a]);
+    for a in 0..3 {
+        let mean = axis(a).sum::<f64>() / all.len() as f64;
+        let top = axis(a).fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(mean.abs() < 0.02 * reach, "axis {a}: mean {mean}");
+        assert!(top > 0.99 * reach, "axis {a}: largest {top}");
+    }
+    assert_eq!(shake.of(17, r), fire::Shake::new(a, 3, 40).of(17, r));
+    assert_ne!(shake.of(17, r), shake.of(18, r));
+    assert_ne!(shake.of(17, r), fire::Shake::new(a, 3, 41).of(17, r));
+    assert_ne!(shake.of(17, r), fire::Shake::new(a, 4, 40).of(17, r));
+    assert_eq!(fire::Shake::new(0.0, 3, 40).of(17, r), [0.0; 3]);
 }

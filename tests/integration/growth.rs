@@ -1,7 +1,7 @@
 //! The growth schedule of relaxation (issue 9): rank and thread invariance
 //! of a small scene run through the schedule, the densities it reaches
-//! (fast ones by default, the README's slow figures with `--ignored`), the
-//! jam report and `--best-effort`, and the option's bad values.
+//! (the issue's five scenes, each printing its wall time beside the issue's
+//! figure), the jam report and `--best-effort`, and the option's bad values.
 
 use crate::common::*;
 use std::path::Path;
@@ -158,7 +158,27 @@ fn mono_walls_10k_reaches_0_62() {
 }
 
 #[test]
-#[ignore = "slow (about a minute): the README's lognormal figure"]
+fn mono_periodic_10k_reaches_0_645() {
+    reaches(MONO_PERIODIC, 0.645, 120.0);
+}
+
+#[test]
+fn uniform_periodic_reaches_0_655() {
+    reaches(
+        &[
+            "--box",
+            "30,30,30",
+            "--psd",
+            "uniform:0.5,1.0",
+            "--periodic",
+            "xyz",
+        ],
+        0.655,
+        120.0,
+    );
+}
+
+#[test]
 fn lognormal_periodic_reaches_0_655() {
     reaches(
         &[

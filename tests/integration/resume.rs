@@ -15,16 +15,17 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-/// A growth schedule (10 steps, then the tight descent) in a periodic box:
-/// about 310 spheres, converged after about 970 iterations (iteration 350
-/// is in a growth step, 850 in the final descent).
+/// A growth schedule (10 steps, shaken, then the tight descent) in a
+/// periodic box: about 300 spheres, converged after 1 082 iterations
+/// (iteration 351 is in a growth step, 1000 in the final descent, both
+/// between re-bins; the shaken steps re-bin about every other iteration).
 const GROWTH: &[&str] = &[
     "--box",
     "14,12,12",
     "--periodic",
     "xyz",
     "--target-fraction",
-    "0.64",
+    "0.63",
     "--growth-steps",
     "10",
     "--best-effort",
@@ -125,7 +126,7 @@ fn a_killed_run_resumes_to_the_bits_of_an_uninterrupted_one() {
     // Killed in a growth step and in the final descent, between re-bins;
     // resumed with `--resume` (the scene again) and with `packgen resume`
     // (the checkpoint alone), on one process.
-    for k in [350, 850] {
+    for k in [351, 1000] {
         for alone in [false, true] {
             let what = format!("killed at iteration {k}, resumed alone: {alone}");
             let every = ["-o", "r.h5", "--checkpoint-every", EVERY_ITERATION];
@@ -201,7 +202,7 @@ fn a_checkpoint_resumes_on_another_number_of_ranks() {
     };
     // (scene, iteration killed at, between re-bins): the quench converges
     // after about 105 iterations.
-    for (scene, kill) in [(GROWTH, 350), (POLY_WALLS, 90)] {
+    for (scene, kill) in [(GROWTH, 351), (POLY_WALLS, 90)] {
         let dir = tempdir();
         let d = dir.path();
         ok(d, &[scene, &["-q", "-o", "plain.h5"]].concat());

@@ -206,6 +206,7 @@ fn slack_grows_with_the_box() {
         r_max: r,
         step: 0.1,
         scale: 1.0,
+        seed: 1,
         gravity: None,
     };
     let grid = crate::grid::CellGrid::new([0.0; 3], [1.0; 3], [true; 3], 0.0024);
