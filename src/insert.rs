@@ -50,22 +50,58 @@ impl InsertParams<'_> {
     }
 }
 
+/// The share of the box where a centre lets a sphere of radius `r` fit
+/// between the walls (1 in a periodic box).
+fn fit(grid: &CellGrid, r: f64) -> f64 {
+    (0..3)
+        .filter(|&a| !grid.periodic[a])
+        .map(|a| (1.0 - 2.0 * r / grid.len[a]).max(0.0))
+        .product()
+}
+
+/// The walls' correction of the radius law. A centre drawn uniformly in the
+/// box keeps a sphere of radius `r` with probability `fit(r)`, so the kept
+/// radii would be thinned towards the large ones (`Π (1 - 2 r / L)`). The
+/// radii are therefore drawn from the law tilted by `1 / fit(r)` (a draw
+/// is kept with probability `fit(r_max) / fit(r)`, else drawn again), and
+/// the spheres kept inside the walls follow the law itself: each radius's
+/// centres are uniform in the box shrunk by it, as if the radius were drawn
+/// first and the centre then. None for one radius, without walls, or when
+/// the largest radius cannot fit (the draws are then kept as drawn).
+#[derive(Debug, Clone, Copy)]
+struct WallTilt {
+    /// `fit(r_max)`.
+    fit_max: f64,
+}
+
+impl WallTilt {
+    fn of(grid: &CellGrid, sizes: &SizeDistribution) -> Option<Self> {
+        let fit_max = fit(grid, sizes.r_max());
+        (!sizes.is_mono() && grid.periodic.contains(&false) && fit_max > 0.0)
+            .then_some(WallTilt { fit_max })
+    }
+
+    /// Whether a drawn radius `r` is taken, for a uniform `u` in [0, 1).
+    #[inline]
+    fn takes(&self, grid: &CellGrid, r: f64, u: f64) -> bool {
+        u * fit(grid, r) < self.fit_max
+    }
+}
+
 /// Expected sphere volume kept per draw: E[v(r) * P(a centre drawn uniformly
-/// in the box lets the sphere fit between the walls | r)]. Exact for one
-/// radius; for a distribution, a fixed-stream estimate (the same on every
-/// rank and every run).
+/// in the box lets the sphere fit between the walls | r)] over the law the
+/// radii are drawn from (tilted by [`WallTilt`]: then `E[v] / E[1 / fit]`).
+/// Exact for one radius; for a distribution, a fixed-stream estimate (the
+/// same on every rank and every run).
 fn kept_volume_per_draw(grid: &CellGrid, sizes: &SizeDistribution) -> f64 {
-    let fit = |r: f64| -> f64 {
-        (0..3)
-            .filter(|&a| !grid.periodic[a])
-            .map(|a| (1.0 - 2.0 * r / grid.len[a]).max(0.0))
-            .product()
-    };
     let volume = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
     match sizes {
-        SizeDistribution::Mono(r) => volume(*r) * fit(*r),
+        SizeDistribution::Mono(r) => volume(*r) * fit(grid, *r),
+        SizeDistribution::Poly(_) if WallTilt::of(grid, sizes).is_some() => {
+            sizes.mean_volume() / sizes.fixed_sample_mean(|r| 1.0 / fit(grid, r))
+        }
         SizeDistribution::Poly(_) => {
-            sizes.fixed_sample_mean(|r| volume(r) * fit(r)) * sizes.mean_volume()
+            sizes.fixed_sample_mean(|r| volume(r) * fit(grid, r)) * sizes.mean_volume()
                 / sizes.fixed_sample_mean(volume)
         }
     }
@@ -108,7 +144,8 @@ pub struct Draw {
 
 /// Draws the candidates of global cell `c` and hands each one that fits the
 /// walls to `emit`. The count is a Poisson deviate; each candidate takes its
-/// radius (polydisperse only), then one 64-bit word for its three offsets.
+/// radius (polydisperse only; with walls from the tilted law of
+/// [`WallTilt`]), then one 64-bit word for its three offsets.
 /// A candidate that would cross a wall is dropped; the kept ones are
 /// numbered 0, 1, ... in draw order, which makes their ids implicit in the
 /// store (`particle_id(cell, k)`). With a radius code each radius is
@@ -146,8 +183,15 @@ fn draw_cell_in_round(
         .min(MAX_PER_CELL.saturating_sub(first));
     let lo = grid.cell_lo(c);
     let mut kept = first;
+    let tilt = WallTilt::of(grid, params.sizes);
     for _ in 0..count {
-        let drawn = params.sizes.sample(&mut stream);
+        let drawn = loop {
+            let r = params.sizes.sample(&mut stream);
+            match tilt {
+                Some(t) if !t.takes(grid, r, stream.uniform()) => continue,
+                _ => break r,
+            }
+        };
         let (r, k) = match code {
             Some(code) => {
                 let k = code.encode(drawn);

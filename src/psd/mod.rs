@@ -339,6 +339,43 @@ impl SizeDistribution {
         }
     }
 
+    /// The number fraction of drawn radii at most `r`: the law within its
+    /// truncation, which the radii a relaxation writes follow (the
+    /// goodness-of-fit tests compare them with it).
+    pub fn cdf(&self, r: f64) -> f64 {
+        let p = match self {
+            SizeDistribution::Mono(m) => return if r >= *m { 1.0 } else { 0.0 },
+            SizeDistribution::Poly(p) => p,
+        };
+        let normal = |z: f64| 0.5 * (1.0 + libm::erf(z / std::f64::consts::SQRT_2));
+        let law = |x: f64| match &p.law {
+            Law::Uniform { min, max } => ((x - min) / (max - min)).clamp(0.0, 1.0),
+            Law::Normal { mean, sd } => normal((x - mean) / sd),
+            Law::LogNormal { median, sigma } if x > 0.0 => normal(libm::log(x / median) / sigma),
+            Law::LogNormal { .. } => 0.0,
+            Law::Table(t) => t.number_cdf(2.0 * x),
+            Law::Discrete { radii, cumulative } => {
+                // The atoms within the truncation, up to `x` (an atom may
+                // sit on either end).
+                let weight = |k: usize| cumulative[k] - if k > 0 { cumulative[k - 1] } else { 0.0 };
+                (0..radii.len())
+                    .filter(|&k| radii[k] >= p.lo && radii[k] <= x.min(p.hi))
+                    .map(weight)
+                    .sum()
+            }
+        };
+        if r < p.lo {
+            return 0.0;
+        }
+        if r >= p.hi {
+            return 1.0;
+        }
+        match &p.law {
+            Law::Discrete { .. } => law(r) / law(p.hi),
+            _ => (law(r) - law(p.lo)) / (law(p.hi) - law(p.lo)),
+        }
+    }
+
     /// Number-weighted mean sphere volume.
     pub fn mean_volume(&self) -> f64 {
         match self {
@@ -552,5 +589,36 @@ mod tests {
         let d = SizeDistribution::parse("uniform:1,2", None).unwrap();
         let expect = 4.0 / 3.0 * PI * (16.0 - 1.0) / 4.0;
         assert!((d.mean_volume() - expect).abs() < 1e-12);
+    }
+
+    /// The truncated law's CDF against the share of the fixed stream's
+    /// draws at or below each radius (200 000 draws: within 0.005), for
+    /// every law and a clip that cuts a discrete atom.
+    #[test]
+    fn cdf_is_the_share_of_draws_below() {
+        for (spec, clip) in [
+            ("uniform:0.5,1.5", None),
+            ("normal:1,0.2", None),
+            ("lognormal:1,0.3", None),
+            ("normal:1,0.2", Some([0.9, 1.4])),
+            ("discrete:0.5@0.2,1@0.3,2@0.5", None),
+            ("discrete:0.5@0.2,1@0.3,2@0.5", Some([0.75, 2.0])),
+        ] {
+            let d = SizeDistribution::parse(spec, clip).unwrap();
+            assert_eq!(d.cdf(d.r_min() * 0.999), 0.0, "{spec}");
+            assert_eq!(d.cdf(d.r_max()), 1.0, "{spec}");
+            let mut last = 0.0;
+            for k in 0..=40 {
+                let r = d.r_min() + (d.r_max() - d.r_min()) * k as f64 / 40.0;
+                let share = d.fixed_sample_mean(|x| (x <= r) as u8 as f64);
+                assert!(
+                    (d.cdf(r) - share).abs() < 0.005,
+                    "{spec} {clip:?} at {r}: {} against {share}",
+                    d.cdf(r)
+                );
+                assert!(d.cdf(r) >= last, "{spec}: not monotonic at {r}");
+                last = d.cdf(r);
+            }
+        }
     }
 }

@@ -21,5 +21,6 @@ mod resume;
 mod resume_deletion;
 mod sieve;
 mod signals;
+mod sizes;
 mod slurm;
 mod wide;
