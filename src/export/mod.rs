@@ -356,14 +356,14 @@ impl PackingReader {
                 id.shape()
             )));
         }
-        let box_lo = crate::write::read_triple::<f64>(&file, "box_lo").map_err(&not_ours)?;
-        let box_hi = crate::write::read_triple::<f64>(&file, "box_hi").map_err(&not_ours)?;
+        let box_lo = crate::write::read_array::<f64, 3>(&file, "box_lo").map_err(&not_ours)?;
+        let box_hi = crate::write::read_array::<f64, 3>(&file, "box_hi").map_err(&not_ours)?;
         if (0..3)
             .any(|a| !(box_lo[a].is_finite() && box_hi[a].is_finite() && box_hi[a] > box_lo[a]))
         {
             return Err(not_ours(format!("degenerate box {box_lo:?} .. {box_hi:?}")));
         }
-        let periodic = crate::write::read_triple::<u8>(&file, "periodic").map_err(&not_ours)?;
+        let periodic = crate::write::read_array::<u8, 3>(&file, "periodic").map_err(&not_ours)?;
         let packing_fraction = file
             .attr("packing_fraction")
             .and_then(|a| a.read_scalar::<f64>())

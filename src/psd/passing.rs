@@ -1,5 +1,6 @@
 //! The d10, d50 and d90 by mass and by number of the spheres a run wrote,
-//! exact and the same on any number of ranks.
+//! and the mean and spread of their diameters, exact and the same on any
+//! number of ranks.
 //!
 //! `d_q` by mass is the smallest written diameter `d` such that the spheres
 //! of diameter at most `d` hold at least the fraction `q` of the total mass
@@ -82,17 +83,21 @@ impl Sorted {
     }
 }
 
-/// The d10, d50 and d90 (diameters) of a packing by mass and by number:
-/// what the summary prints and the file's attributes hold.
+/// The d10, d50 and d90 (diameters) of a packing by mass and by number,
+/// and the mean and standard deviation of its diameters by number: what
+/// the summary prints and the file's attributes hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Passing {
     pub mass: [f64; 3],
     pub number: [f64; 3],
+    /// Mean and standard deviation of the diameters (by number).
+    pub mean_sd: [f64; 2],
 }
 
-/// The two lines the summary and `packgen report` print, each after `indent`.
+/// The three lines the summary and `packgen report` print, each after
+/// `indent`.
 pub fn passing_text(p: &Passing, indent: &str) -> String {
-    [("mass  ", p.mass), ("number", p.number)]
+    let quantiles: String = [("mass  ", p.mass), ("number", p.number)]
         .iter()
         .map(|(what, d)| {
             format!(
@@ -100,7 +105,26 @@ pub fn passing_text(p: &Passing, indent: &str) -> String {
                 d[0], d[1], d[2]
             )
         })
-        .collect()
+        .collect();
+    let [mean, sd] = p.mean_sd;
+    quantiles + &format!("{indent}diameter mean sd   {mean:.6} {sd:.6} (by number)\n")
+}
+
+/// Mean and standard deviation of the diameters of every rank's spheres
+/// (`radii`: this rank's own; `hi` the largest of all), from exact sums:
+/// each sphere adds `floor((r / hi) 2^64)` and `floor((r / hi)^2 2^64)`, so
+/// the result is the same bits on any split. Collective.
+fn mean_sd(radii: &[f64], hi: f64, comm: &dyn Comm) -> [f64; 2] {
+    let fixed = |x: f64| (x * FIXED_ONE) as u128;
+    let (s1, s2) = radii.iter().fold((0u128, 0u128), |(a, b), &r| {
+        let x = r / hi;
+        (a + fixed(x), b + fixed(x * x))
+    });
+    let n = comm.sum_u64(radii.len() as u64) as f64;
+    let (s1, s2) = (comm.sum_u128(s1) as f64, comm.sum_u128(s2) as f64);
+    let mean = s1 / FIXED_ONE / n;
+    let var = (s2 / FIXED_ONE / n - mean * mean).max(0.0);
+    [2.0 * hi * mean, 2.0 * hi * var.sqrt()]
 }
 
 /// [`SUMMARY_PERCENTS`] of the spheres of every rank (`radii`: this rank's
@@ -110,9 +134,13 @@ pub fn summary_passing(radii: &[f64], comm: &dyn Comm) -> Option<Passing> {
     let of = |basis| {
         passing_diameters(radii, basis, comm, &SUMMARY_PERCENTS).map(|d| [d[0], d[1], d[2]])
     };
+    let mass = of(Basis::Mass)?;
+    let number = of(Basis::Number)?;
+    let hi = comm.max_f64(radii.iter().copied().fold(0.0, f64::max));
     Some(Passing {
-        mass: of(Basis::Mass)?,
-        number: of(Basis::Number)?,
+        mass,
+        number,
+        mean_sd: mean_sd(radii, hi, comm),
     })
 }
 
@@ -203,8 +231,15 @@ mod tests {
             summary_passing(&radii, &Local),
             Some(Passing {
                 mass: [2.0, 2.0, 4.0],
-                number: [2.0, 2.0, 2.0]
+                number: [2.0, 2.0, 2.0],
+                // Diameters nine of 2 and one of 4: mean 2.2, sd 0.6.
+                mean_sd: summary_passing(&radii, &Local).unwrap().mean_sd,
             })
+        );
+        let [mean, sd] = summary_passing(&radii, &Local).unwrap().mean_sd;
+        assert!(
+            (mean - 2.2).abs() < 1e-12 && (sd - 0.6).abs() < 1e-12,
+            "{mean} {sd}"
         );
         assert_eq!(summary_passing(&[1.5; 4], &Local), None);
         assert_eq!(summary_passing(&[], &Local), None);
@@ -223,5 +258,26 @@ mod tests {
             let rank = (q * radii.len()).div_ceil(100);
             assert_eq!(*d, 2.0 * sorted[rank - 1], "q = {q}");
         }
+    }
+
+    /// The mean and spread agree with plain sums, and are the same bits
+    /// whichever order the spheres come in (the sums are exact).
+    #[test]
+    fn mean_and_sd_are_exact_sums() {
+        let mut stream = crate::rng::CellStream::new(7, 1, 2);
+        let radii: Vec<f64> = (0..10_001).map(|_| 0.2 + stream.uniform()).collect();
+        let n = radii.len() as f64;
+        let mean = radii.iter().map(|r| 2.0 * r).sum::<f64>() / n;
+        let var = radii.iter().map(|r| (2.0 * r - mean).powi(2)).sum::<f64>() / n;
+        let got = summary_passing(&radii, &Local).unwrap().mean_sd;
+        assert!((got[0] - mean).abs() < 1e-12, "{got:?} against {mean}");
+        assert!(
+            (got[1] - var.sqrt()).abs() < 1e-9,
+            "{got:?} against {}",
+            var.sqrt()
+        );
+        let mut reversed = radii.clone();
+        reversed.reverse();
+        assert_eq!(summary_passing(&reversed, &Local).unwrap().mean_sd, got);
     }
 }

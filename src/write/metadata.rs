@@ -185,6 +185,8 @@ pub(super) fn write_diagnostics(
 /// The attributes of d10, d50, d90 (diameters) by mass and by number.
 pub const PASSING_MASS: &str = "d10_d50_d90_mass";
 pub const PASSING_NUMBER: &str = "d10_d50_d90_number";
+/// The attribute of the diameters' mean and standard deviation by number.
+pub const DIAMETER_MEAN_SD: &str = "diameter_mean_sd";
 
 pub(super) fn write_attributes(
     file: &File,
@@ -210,6 +212,7 @@ pub(super) fn write_attributes(
     if let Some(p) = &a.passing {
         array_attr(file, PASSING_MASS, &p.mass)?;
         array_attr(file, PASSING_NUMBER, &p.number)?;
+        array_attr(file, DIAMETER_MEAN_SD, &p.mean_sd)?;
     }
     if let Some([bulk, surface, height]) = a.bed {
         scalar_attr(file, "bed_bulk_fraction", bulk)?;

@@ -14,7 +14,8 @@
 //!                       n_ranks, overlapping_pairs (u64), packing_fraction, max_overlap,
 //!                       target_fraction (f64, only when set), algorithm, packgen_version,
 //!                       scene, stages_run (UTF-8 strings), time_<stage> (f64 seconds),
-//!                       d10_d50_d90_mass, d10_d50_d90_number (3 f64 diameters, only
+//!                       d10_d50_d90_mass, d10_d50_d90_number (3 f64 diameters),
+//!                       diameter_mean_sd (2 f64, by number; all three only
 //!                       when the radii are not all equal)
 //! ```
 //!
@@ -70,8 +71,10 @@ pub use checkpoint::{
 pub use checkpoint_read::{
     checkpoint_kind, read_candidate_states, read_checkpoint, read_checkpoint_scene, CheckpointKind,
 };
-pub use metadata::{FileAttributes, DIAGNOSTIC_COLUMNS, PASSING_MASS, PASSING_NUMBER};
-pub(crate) use read::triple as read_triple;
+pub use metadata::{
+    FileAttributes, DIAGNOSTIC_COLUMNS, DIAMETER_MEAN_SD, PASSING_MASS, PASSING_NUMBER,
+};
+pub(crate) use read::array as read_array;
 pub use read::{read_packing, PackingFile};
 pub use xdmf::sidecar_path;
 

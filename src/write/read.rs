@@ -64,8 +64,14 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
 
     let passing = if has_attr(&file, super::PASSING_MASS)? {
         Some(crate::psd::passing::Passing {
-            mass: triple(&file, super::PASSING_MASS)?,
-            number: triple(&file, super::PASSING_NUMBER)?,
+            mass: array(&file, super::PASSING_MASS)?,
+            number: array(&file, super::PASSING_NUMBER)?,
+            // Files from before it was written have none.
+            mean_sd: if has_attr(&file, super::DIAMETER_MEAN_SD)? {
+                array(&file, super::DIAMETER_MEAN_SD)?
+            } else {
+                [f64::NAN; 2]
+            },
         })
     } else {
         None
@@ -85,9 +91,9 @@ fn read(path: &Path) -> std::result::Result<PackingFile, String> {
         position,
         radius,
         id,
-        box_lo: triple(&file, "box_lo")?,
-        box_hi: triple(&file, "box_hi")?,
-        periodic: triple(&file, "periodic")?,
+        box_lo: array(&file, "box_lo")?,
+        box_hi: array(&file, "box_hi")?,
+        periodic: array(&file, "periodic")?,
         packing_fraction: scalar(&file, "packing_fraction")?,
         n_ranks: scalar(&file, "n_ranks")?,
         seed: scalar(&file, "seed")?,
@@ -143,18 +149,18 @@ fn scalar<T: H5Type>(loc: &Location, name: &str) -> std::result::Result<T, Strin
         .map_err(|e| format!("attribute {name}: {e}"))
 }
 
-/// A 3-vector attribute (also read by `packgen export`).
-pub(crate) fn triple<T: H5Type + Copy>(
+/// An attribute of `N` values, e.g. a 3-vector (also read by `packgen export`).
+pub(crate) fn array<T: H5Type + Copy, const N: usize>(
     loc: &Location,
     name: &str,
-) -> std::result::Result<[T; 3], String> {
+) -> std::result::Result<[T; N], String> {
     let values: Vec<T> = loc
         .attr(name)
         .and_then(|a| a.read_raw::<T>())
         .map_err(|e| format!("attribute {name}: {e}"))?;
-    <[T; 3]>::try_from(values.as_slice()).map_err(|_| {
+    <[T; N]>::try_from(values.as_slice()).map_err(|_| {
         format!(
-            "attribute {name}: expected 3 values, found {}",
+            "attribute {name}: expected {N} values, found {}",
             values.len()
         )
     })

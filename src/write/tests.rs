@@ -146,7 +146,7 @@ fn check_extra_attributes(path: &Path, a: &FileAttributes) {
         expected.push("target_fraction");
     }
     if a.passing.is_some() {
-        expected.extend(["d10_d50_d90_mass", "d10_d50_d90_number"]);
+        expected.extend(["d10_d50_d90_mass", "d10_d50_d90_number", "diameter_mean_sd"]);
     }
     expected.sort();
     assert_eq!(names, expected);
@@ -181,6 +181,7 @@ fn per_particle_radius_round_trips() {
     a.passing = Some(crate::psd::passing::Passing {
         mass: [0.5, 1.25, 2.0],
         number: [0.25, 0.75, 1.5],
+        mean_sd: [0.875, 0.375],
     });
     write_packing(&path, &Local, &p, &a, &trace(), &[]).unwrap();
     assert_eq!(listing(dir.path()), vec!["pack.h5", "pack.xmf"]);

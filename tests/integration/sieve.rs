@@ -58,7 +58,7 @@ fn number_passing_of(radii: &[f64], q: u32) -> f64 {
 /// both equal to a brute-force count over the written radii; one radius
 /// writes neither.
 #[test]
-fn summary_and_file_report_d10_d50_d90_by_number_and_mass() {
+fn summary_and_file_report_d10_d50_d90_by_number_and_mass_and_the_mean_and_sd() {
     let dir = tempdir();
     let args = [
         "--box",
@@ -87,6 +87,38 @@ fn summary_and_file_report_d10_d50_d90_by_number_and_mass() {
     }
     // Small spheres are the many, large ones hold the mass.
     assert!(passing.number[1] < passing.mass[1]);
+    // The diameters' mean and spread by number, printed and in the file.
+    let n = file.radius.len() as f64;
+    let mean = file.radius.iter().map(|r| 2.0 * r).sum::<f64>() / n;
+    let sd = (file
+        .radius
+        .iter()
+        .map(|r| (2.0 * r - mean).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    assert!(
+        (passing.mean_sd[0] - mean).abs() < 1e-12,
+        "{:?} against {mean}",
+        passing.mean_sd
+    );
+    assert!(
+        (passing.mean_sd[1] - sd).abs() < 1e-9,
+        "{:?} against {sd}",
+        passing.mean_sd
+    );
+    let line = stderr
+        .lines()
+        .find(|l| l.trim_start().starts_with("diameter mean sd"))
+        .unwrap_or_else(|| panic!("no mean and sd line in\n{stderr}"));
+    let printed: Vec<f64> = line
+        .split_whitespace()
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    assert!(
+        (printed[0] - mean).abs() < 1e-6 && (printed[1] - sd).abs() < 1e-6,
+        "{line}"
+    );
     ok(
         dir.path(),
         &["--box", "16,12,10", "--algorithm", "1", "-o", "m.h5"],
