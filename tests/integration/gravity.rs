@@ -38,7 +38,7 @@ fn fraction_between(f: &packgen::write::PackingFile, a: f64, b: f64, area: f64) 
 }
 
 #[test]
-fn a_settled_bed_is_dense_below_its_surface_and_the_same_on_1_2_3_ranks() {
+fn a_settled_bed_is_dense_below_its_surface_and_the_same_on_1_2_3_4_ranks() {
     let dir = tempdir();
     let mut args = BED.to_vec();
     args.extend(["-q", "-o", "bed.h5", "--threads", "1"]);
@@ -87,7 +87,7 @@ fn a_settled_bed_is_dense_below_its_surface_and_the_same_on_1_2_3_ranks() {
     let Some(mpirun) = mpirun("the rank part of the bed test") else {
         return;
     };
-    for ranks in 2..=3 {
+    for ranks in 2..=4 {
         let name = format!("n{ranks}.h5");
         let file = packing_on_ranks(&mpirun, dir.path(), ranks, "1", BED, &name);
         assert_same_particles(&f, &file, &format!("bed: 1 vs {ranks} ranks"));
