@@ -6,6 +6,13 @@
 use rand_core::Rng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+/// The value in [0, 1) of the high 53 bits of a random word `h` (the
+/// streams' and the hash draws' one conversion).
+#[inline]
+pub fn unit(h: u64) -> f64 {
+    (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
 /// The splitmix64 finaliser: a bijective mix of 64 bits.
 #[inline]
 pub fn splitmix64(mut z: u64) -> u64 {
@@ -69,7 +76,7 @@ impl CellStream {
     /// A uniform value in [0, 1) with 53 random bits.
     #[inline]
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        unit(self.next_u64())
     }
 
     /// A uniform value in (0, 1], safe for logarithms.

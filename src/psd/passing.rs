@@ -227,16 +227,10 @@ mod tests {
         // By number the small ones are 90 % of the spheres.
         let got = passing_diameters(&radii, Basis::Number, &Local, &[10, 50, 90, 91, 100]);
         assert_eq!(got.unwrap(), vec![2.0, 2.0, 2.0, 4.0, 4.0]);
-        assert_eq!(
-            summary_passing(&radii, &Local),
-            Some(Passing {
-                mass: [2.0, 2.0, 4.0],
-                number: [2.0, 2.0, 2.0],
-                // Diameters nine of 2 and one of 4: mean 2.2, sd 0.6.
-                mean_sd: summary_passing(&radii, &Local).unwrap().mean_sd,
-            })
-        );
-        let [mean, sd] = summary_passing(&radii, &Local).unwrap().mean_sd;
+        let p = summary_passing(&radii, &Local).unwrap();
+        assert_eq!((p.mass, p.number), ([2.0, 2.0, 4.0], [2.0, 2.0, 2.0]));
+        // Diameters nine of 2 and one of 4: mean 2.2, sd 0.6.
+        let [mean, sd] = p.mean_sd;
         assert!(
             (mean - 2.2).abs() < 1e-12 && (sd - 0.6).abs() < 1e-12,
             "{mean} {sd}"

@@ -433,8 +433,7 @@ impl Shake {
         let mut h = crate::rng::mix(self.key, id);
         [0, 1, 2].map(|_| {
             h = crate::rng::splitmix64(h);
-            let u = (h >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0;
-            reach * u
+            reach * (2.0 * crate::rng::unit(h) - 1.0)
         })
     }
 }

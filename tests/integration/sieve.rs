@@ -3,6 +3,7 @@
 //! from, and refusals of bad tables.
 
 use crate::common::*;
+use crate::sizes::{ks_distance, ks_p_value};
 use packgen::psd::{Basis, Table};
 use std::fs;
 use std::path::Path;
@@ -140,20 +141,6 @@ fn check_printed_against_file(stderr: &str, radii: &[f64]) -> [f64; 3] {
     printed
 }
 
-/// Kolmogorov-Smirnov distance of the diameters from the table's number CDF.
-fn ks(radii: &[f64], table: &Table) -> f64 {
-    let mut d: Vec<f64> = radii.iter().map(|r| 2.0 * r).collect();
-    d.sort_by(f64::total_cmp);
-    let n = d.len() as f64;
-    d.iter()
-        .enumerate()
-        .map(|(k, &x)| {
-            let f = table.number_cdf(x);
-            (f - k as f64 / n).abs().max(((k + 1) as f64 / n - f).abs())
-        })
-        .fold(0.0, f64::max)
-}
-
 /// With relaxation (`--target-fraction` above what deletion reaches) in a
 /// periodic box, the spheres written are the spheres drawn (random deletion
 /// to the target does not look at sizes): a KS test of the written
@@ -183,9 +170,9 @@ fn relaxed_table_run_writes_the_table_distribution() {
     assert!(file.radius.len() > 5000, "{}", file.radius.len());
     let printed = check_printed_against_file(&stderr, &file.radius);
     let table = Table::parse(Path::new("sieve.csv"), SIEVE, Basis::Mass).unwrap();
-    let d = ks(&file.radius, &table);
-    let critical = 1.628 / (file.radius.len() as f64).sqrt();
-    assert!(d < critical, "KS distance {d} >= {critical} (p < 0.01)");
+    let d = ks_distance(&file.radius, |r| table.number_cdf(2.0 * r));
+    let p = ks_p_value(d, file.radius.len());
+    assert!(p >= 0.01, "KS distance {d}: p = {p}");
     let d50 = table.mass_quantile(0.5);
     assert!(
         (printed[1] / d50 - 1.0).abs() < 0.02,

@@ -24,7 +24,7 @@ const LAWS: &[(&str, &str)] = &[
 /// Kolmogorov-Smirnov distance of `radii` from `cdf`, over the distinct
 /// values (a discrete law's ties compare the steps, its left and right
 /// limits).
-fn ks_distance(radii: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
+pub(crate) fn ks_distance(radii: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
     let mut r = radii.to_vec();
     r.sort_by(f64::total_cmp);
     let n = r.len() as f64;
@@ -44,7 +44,7 @@ fn ks_distance(radii: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
 /// The asymptotic p-value of a KS distance `d` over `n` draws (Kolmogorov's
 /// series with Stephens' small-sample factor). For a discrete law it is
 /// conservative (the true p-value is larger).
-fn ks_p_value(d: f64, n: usize) -> f64 {
+pub(crate) fn ks_p_value(d: f64, n: usize) -> f64 {
     let sn = (n as f64).sqrt();
     let l = (sn + 0.12 + 0.11 / sn) * d;
     if l < 0.2 {

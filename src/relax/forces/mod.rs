@@ -132,7 +132,7 @@ fn tie_direction(seed: u64, a: u64, b: u64) -> [f64; 3] {
     for _ in 0..16 {
         let v = [0, 1, 2].map(|_| {
             h = crate::rng::splitmix64(h);
-            (h >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
+            2.0 * crate::rng::unit(h) - 1.0
         });
         let n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
         if n2 > 1e-4 && n2 <= 1.0 {
