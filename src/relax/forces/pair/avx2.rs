@@ -179,20 +179,28 @@ impl PairLaw {
         let mut zero = false;
         for group in hits.chunks(4) {
             let m = group.len();
-            let (mut xs, mut ys, mut zs, mut rs) = ([pi[0]; 4], [pi[1]; 4], [pi[2]; 4], [ri; 4]);
-            for (l, &q) in group.iter().enumerate() {
-                let pq = exact.pos[q as usize];
-                xs[l] = pq[0];
-                ys[l] = pq[1];
-                zs[l] = pq[2];
-                if !MONO {
-                    rs[l] = exact.r[q as usize] * self.scale;
+            let (cols, rj) = if m == 4 {
+                // SAFETY: the CPU has AVX2 (this function's own feature);
+                // the centres are indexed with bounds checks.
+                Self::four_centres::<MONO>(exact, group, self.scale)
+            } else {
+                let (mut xs, mut ys, mut zs, mut rs) =
+                    ([pi[0]; 4], [pi[1]; 4], [pi[2]; 4], [ri; 4]);
+                for (l, &q) in group.iter().enumerate() {
+                    let pq = exact.pos[q as usize];
+                    xs[l] = pq[0];
+                    ys[l] = pq[1];
+                    zs[l] = pq[2];
+                    if !MONO {
+                        rs[l] = exact.r[q as usize] * self.scale;
+                    }
                 }
-            }
-            let cols = [xs, ys, zs];
+                let cols = [xs, ys, zs].map(|c| _mm256_loadu_pd(c.as_ptr()));
+                (cols, _mm256_loadu_pd(rs.as_ptr()))
+            };
             let mut d = [zero_v; 3];
             for k in 0..3 {
-                let mut dk = _mm256_sub_pd(p[k], _mm256_loadu_pd(cols[k].as_ptr()));
+                let mut dk = _mm256_sub_pd(p[k], cols[k]);
                 if FOLD {
                     let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dk, half[k]), len[k]);
                     let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(dk, neg_half[k]), len[k]);
@@ -204,7 +212,6 @@ impl PairLaw {
                 _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
                 _mm256_mul_pd(d[2], d[2]),
             );
-            let rj = _mm256_loadu_pd(rs.as_ptr());
             let sum = if MONO {
                 _mm256_add_pd(rif, rif)
             } else {
@@ -270,5 +277,40 @@ impl PairLaw {
             worst = (2.0 * ri - nearest) / ri;
         }
         (acc, worst, ends, zero)
+    }
+
+    /// The centres (as x, y and z vectors) and scaled radii of the four
+    /// candidates `group`, each centre read as one pair and one single
+    /// and transposed in registers: the lanes hold the values a copy
+    /// through memory would, without its stalled store forwarding (the
+    /// 10^6 periodic relaxation: 10.5-11.0 s against 11.2 s, the same
+    /// bits).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn four_centres<const MONO: bool>(
+        exact: Exact,
+        group: &[u32],
+        scale: f64,
+    ) -> ([std::arch::x86_64::__m256d; 3], std::arch::x86_64::__m256d) {
+        use std::arch::x86_64::*;
+        let at = |l: usize| exact.pos[group[l] as usize].as_ptr();
+        let (p0, p1, p2, p3) = (at(0), at(1), at(2), at(3));
+        // (x0, y0, x2, y2) and (x1, y1, x3, y3).
+        let a02 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2));
+        let a13 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3));
+        let x = _mm256_unpacklo_pd(a02, a13);
+        let y = _mm256_unpackhi_pd(a02, a13);
+        let z01 = _mm_loadh_pd(_mm_load_sd(p0.add(2)), p1.add(2));
+        let z23 = _mm_loadh_pd(_mm_load_sd(p2.add(2)), p3.add(2));
+        let z = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23);
+        let r = if MONO {
+            _mm256_setzero_pd()
+        } else {
+            let r = |l: usize| exact.r[group[l] as usize] * scale;
+            _mm256_set_pd(r(3), r(2), r(1), r(0))
+        };
+        ([x, y, z], r)
     }
 }
