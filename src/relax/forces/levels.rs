@@ -7,7 +7,7 @@
 //! columns (the cells of that level within its own reach, widened by the
 //! skin). The single-precision prefilter of the single grid's kernel keeps
 //! those within `(1 + SKIN)` contacts, and the list of each owned particle
-//! holds them (as store positions) sorted by id. Later passes reuse the
+//! holds them (as store positions, in level order). Later passes reuse the
 //! lists while no held particle has moved more than `SKIN` of its own
 //! (grown, inflated) radius since the build (measured against the columns
 //! of the build, with their rounding): a pair left out was at least
@@ -17,8 +17,9 @@
 //! store order: cell after cell of the single grid, so that consecutive
 //! particles read the same few cells of the store.
 //!
-//! The pair sums run over a particle's list in id order, so a force's bits
-//! depend on the set of touching pairs alone: the same on every rank, for
+//! The pair sums are exact fixed-point sums, whose result does not depend
+//! on the order of the list (level order is the rank's own), so a force's
+//! bits depend on the set of touching pairs alone: the same on every rank, for
 //! any thread count, whenever the lists are rebuilt (the choice is per
 //! rank) and whatever the cells. A re-bin (new store) or a new growth
 //! factor rebuilds them.
@@ -193,9 +194,9 @@ pub(super) fn forces_levels(
                             hits[kept] = q;
                             kept += (q as usize != i) as usize;
                         }
-                        let (n, found) = (kept, &mut hits[..kept]);
-                        found.sort_unstable_by_key(|&q| ids[q as usize]);
-                        built.extend_from_slice(found);
+                        // In level order: the sums are exact in any order.
+                        let n = kept;
+                        built.extend_from_slice(&hits[..kept]);
                         *count = n as u32;
                     }
                     let n = *count as usize;

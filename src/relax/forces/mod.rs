@@ -8,10 +8,12 @@
 //! branch-free distance test (eight candidates at a time in single
 //! precision, from columns of every held particle built once per pass, with
 //! a slack; or the exact test alone) keeps those within the (scaled,
-//! inflated) contact, and the pair force sums them in order in double
-//! precision (a candidate the slack lets through adds an exact zero). The
-//! candidates and their order are the same on every rank and for any
-//! thread count, so a force's bits are too, whichever test runs.
+//! inflated) contact, and the pair force sums their double-precision
+//! terms: in order for one radius, exactly in fixed point for sizes
+//! ([`PairLaw::fixed_scale`]). A candidate the slack lets through adds an
+//! exact zero. The candidates and their order are the same on every rank
+//! and for any thread count, so a force's bits are too, whichever test
+//! runs.
 //!
 //! A particle stays within `skin_cap` of the box of the cell it was binned in
 //! (see [`super::Geometry`]), so no pair outside the 27 cells can touch.

@@ -1,6 +1,7 @@
 //! The pair law of the force kernel: the distance tests (the exact one;
 //! the single-precision prefilter with a slack is in [`avx2`]) and the
-//! harmonic repulsion summed in order (portable here, AVX2 in [`avx2`]).
+//! harmonic repulsion, summed in order for one radius and exactly in fixed
+//! point for sizes (portable here, AVX2 in [`avx2`]).
 
 use super::*;
 
@@ -29,6 +30,9 @@ pub(super) struct PairLaw {
     pub(super) inflate: f64,
     pub(super) scale: f64,
     pub(super) r_min: f64,
+    /// The largest (requested) radius: it bounds a pair term (see
+    /// [`PairLaw::fixed_scale`]).
+    pub(super) r_max: f64,
     pub(super) image: MinImage,
     /// The corner the single-precision centres are relative to.
     pub(super) origin: [f64; 3],
@@ -50,6 +54,32 @@ pub(super) const SLACK: f64 = 1e-3;
 /// The widest slack worth a prefilter (beyond it the exact test runs alone).
 pub(super) const SLACK_MAX: f64 = 0.05;
 
+/// A pair term of a particle's force is at most `2^FIXED_BITS` units of
+/// its fixed-point scale ([`PairLaw::fixed_scale`]). So a lane of the sums
+/// holds 2^17 terms within 2^61, and a unit is `2^-44` of the largest term
+/// the particle can feel: far below the single precision the force is
+/// stored in.
+const FIXED_BITS: i32 = 44;
+
+/// `1.5 * 2^52`: adding it to a value below `2^51` in magnitude rounds
+/// the value to the nearest integer (ties to even), held in the low bits
+/// of the sum's representation.
+pub(super) const MAGIC: f64 = 6_755_399_441_055_744.0;
+
+/// The fixed-point units of a pair term `f` at scale `s`, as the bits of
+/// `f s + MAGIC` (subtract `MAGIC`'s bits once per term to get them).
+/// An exact zero adds exactly `MAGIC`'s bits.
+#[inline(always)]
+pub(super) fn fixed_bits(f: f64, s: f64) -> u64 {
+    (f * s + MAGIC).to_bits()
+}
+
+/// The force from `n` terms' [`fixed_bits`] summed (wrapping) in `sum`.
+#[inline(always)]
+pub(super) fn unfixed(sum: u64, n: u64, inv_scale: f64) -> f64 {
+    (sum.wrapping_sub(n.wrapping_mul(MAGIC.to_bits())) as i64) as f64 * inv_scale
+}
+
 /// The exact data of the held particles: centres, and unscaled radii
 /// (empty with one radius).
 #[derive(Clone, Copy)]
@@ -70,6 +100,7 @@ impl PairLaw {
             inflate: geo.inflate,
             scale: geo.scale,
             r_min: geo.r_min,
+            r_max: geo.r_max,
             image: MinImage::new(&plan.grid),
             origin: plan.grid.lo,
             slack: f32_slack(&plan.grid, geo).filter(|_| avx2),
@@ -110,6 +141,22 @@ impl PairLaw {
         self.hits_scalar_through::<MONO, FOLD>(exact, slot, runs, me, pi, ri, hits)
     }
 
+    /// The power of two `s` (and `1 / s`) by which the pair terms of the
+    /// particle of (grown) radius `ri` become integers: no term exceeds
+    /// `2^FIXED_BITS / s`. A term is at most its contact distance times
+    /// its weight (`(contact / dist - 1) dist`), and both grow with the
+    /// partner's radius. The force is then an integer sum, the same bits
+    /// in any order and for any superset of the touching candidates.
+    #[inline(always)]
+    pub(super) fn fixed_scale(&self, ri: f64) -> (f64, f64) {
+        let bound = (ri + self.r_max * self.scale) * self.inflate * weight(ri, self.inv_r_min());
+        // bound < 2^(e + 1).
+        let e = ((bound.to_bits() >> 52) & 0x7ff) as i32 - 1023;
+        let k = (FIXED_BITS - e - 1).clamp(-1000, 1000);
+        let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
+        (pow2(k), pow2(-k))
+    }
+
     /// [`PairLaw::sum`] (folded or not), four candidates at a time where
     /// the CPU has AVX2.
     #[inline(always)]
@@ -144,8 +191,13 @@ impl PairLaw {
     /// without the particle itself), its largest real overlap (relative),
     /// the overlapping pairs it is part of, and whether some candidate sits
     /// exactly on its centre (then the force needs [`PairLaw::slow`]).
-    /// `FOLD`: separations under the minimum image. The candidates beyond
-    /// contact add exact zeros, so any superset gives the same bits.
+    /// `FOLD`: separations under the minimum image. Candidates beyond
+    /// contact add exact zeros, so any superset gives the same bits. With
+    /// one radius (`MONO`) the terms are summed in order; with sizes in
+    /// fixed point ([`PairLaw::fixed_scale`]), so in any order too (the
+    /// levels' lists are in each rank's own order). One radius keeps the
+    /// float sum: measured against it, the fixed-point sum was no faster
+    /// there (README, "Exact pair sums for sizes").
     #[inline(always)]
     pub(super) fn sum<const MONO: bool, const FOLD: bool>(
         &self,
@@ -158,7 +210,9 @@ impl PairLaw {
         let inv_r_min = self.inv_r_min();
         let delta = |q: usize| self.delta::<FOLD>(exact, q, pi);
         let contact_mono = 2.0 * ri * inflate;
-        let mut acc = [0.0f64; 3];
+        let (fixed, inv_fixed) = self.fixed_scale(ri);
+        let mut acc = [0u64; 3];
+        let mut ordered = [0.0f64; 3];
         let mut nearest = f64::INFINITY;
         let mut worst = 0.0f64;
         let mut ends = 0u64;
@@ -184,9 +238,13 @@ impl PairLaw {
             } else {
                 s * weight(ri.min(rj), inv_r_min)
             };
-            acc[0] += s * d[0];
-            acc[1] += s * d[1];
-            acc[2] += s * d[2];
+            for k in 0..3 {
+                if MONO {
+                    ordered[k] += s * d[k];
+                } else {
+                    acc[k] = acc[k].wrapping_add(fixed_bits(s * d[k], fixed));
+                }
+            }
             zero |= d2 == 0.0;
             if MONO {
                 nearest = nearest.min(dist);
@@ -198,6 +256,12 @@ impl PairLaw {
         if MONO && nearest < 2.0 * ri {
             worst = (2.0 * ri - nearest) / ri;
         }
+        let n = hits.len() as u64;
+        let acc = if MONO {
+            ordered
+        } else {
+            acc.map(|a| unfixed(a, n, inv_fixed))
+        };
         (acc, worst, ends, zero)
     }
 
@@ -271,7 +335,7 @@ impl PairLaw {
 
     /// The force on held particle `i` of cell `c` when some neighbour sits
     /// exactly on its centre: such a pair pushes along a direction drawn
-    /// from the two ids. Sums in (cell, id) order.
+    /// from the two ids.
     pub(super) fn slow(
         &self,
         plan: &Plan,
@@ -292,9 +356,9 @@ impl PairLaw {
     }
 
     /// The force on the sphere at `pi` (unscaled radius `r`, id `idi`) from
-    /// `others` (centre, unscaled radius, id; itself left out), in their
-    /// order, coincident centres pushed along a direction drawn from the
-    /// two ids.
+    /// `others` (centre, unscaled radius, id; itself left out), in any
+    /// order (a fixed-point sum), coincident centres pushed along a
+    /// direction drawn from the two ids.
     pub(super) fn tie_sum(
         &self,
         pi: [f64; 3],
@@ -305,7 +369,8 @@ impl PairLaw {
     ) -> [f64; 3] {
         let ri = r * self.scale;
         let inv_r_min = self.inv_r_min();
-        let mut acc = [0.0; 3];
+        let (fixed, inv_fixed) = self.fixed_scale(ri);
+        let (mut acc, mut n) = ([0u64; 3], 0u64);
         for (pj, rj, idj) in others {
             let rj = rj * self.scale;
             let contact = (ri + rj) * self.inflate;
@@ -322,11 +387,12 @@ impl PairLaw {
                 (if idi < idj { contact } else { -contact }, u)
             };
             let s = s * weight(ri.min(rj), inv_r_min);
-            acc[0] += s * u[0];
-            acc[1] += s * u[1];
-            acc[2] += s * u[2];
+            for k in 0..3 {
+                acc[k] = acc[k].wrapping_add(fixed_bits(s * u[k], fixed));
+            }
+            n += 1;
         }
-        acc
+        acc.map(|a| unfixed(a, n, inv_fixed))
     }
 
     /// The pair force `acc` of a sphere of (requested) radius `r` at `p`

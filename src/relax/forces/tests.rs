@@ -19,6 +19,7 @@ fn prefilter_keeps_what_the_exact_test_keeps() {
             inflate: 1.001,
             scale: 1.0,
             r_min: 0.5,
+            r_max: 1.0,
             image: MinImage::new(&grid),
             origin: grid.lo,
             slack: Some(SLACK),
@@ -159,6 +160,7 @@ fn avx2_pair_sums_equal_the_portable_ones() {
                 inflate,
                 scale: 1.0,
                 r_min: 0.4,
+                r_max: 1.0,
                 image: MinImage::new(&grid),
                 origin: grid.lo,
                 slack: Some(SLACK),
@@ -216,6 +218,22 @@ fn slack_grows_with_the_box() {
     assert_eq!(f32_slack(&grid, &geo(1e-6)), None);
 }
 
+/// The pair law with an inflation of 1e-3, the exact test alone and the
+/// portable sums, for radii from `r_min` to 1.
+fn exact_law(grid: &crate::grid::CellGrid, r_min: f64) -> PairLaw {
+    PairLaw {
+        inflate: 1.001,
+        scale: 1.0,
+        r_min,
+        r_max: 1.0,
+        image: MinImage::new(grid),
+        origin: grid.lo,
+        slack: None,
+        avx2: false,
+        gravity: None,
+    }
+}
+
 /// The pair force is minus the gradient of the harmonic pair energy
 /// `(c - |d|)^2 / 2` (checked by central differences), pushes the spheres
 /// apart with `c - |d|`, and is zero from the inflated contact `c` on; the real overlap and the overlapping pair
@@ -223,16 +241,7 @@ fn slack_grows_with_the_box() {
 #[test]
 fn the_pair_force_is_the_gradient_of_the_harmonic_energy() {
     let grid = crate::grid::CellGrid::new([0.0; 3], [10.0; 3], [false; 3], 2.4);
-    let law = PairLaw {
-        inflate: 1.001,
-        scale: 1.0,
-        r_min: 1.0,
-        image: MinImage::new(&grid),
-        origin: grid.lo,
-        slack: None,
-        avx2: false,
-        gravity: None,
-    };
+    let law = exact_law(&grid, 1.0);
     let c: f64 = 2.0 * 1.001;
     let energy = |d: [f64; 3]| {
         let d2: f64 = d.iter().map(|x| x * x).sum();
@@ -276,4 +285,88 @@ fn the_pair_force_is_the_gradient_of_the_harmonic_energy() {
         );
         assert!(!zero);
     }
+}
+
+/// With sizes the pair sum is exact in fixed point: the same bits for the
+/// touching candidates in any order and with far candidates mixed in
+/// (portable and AVX2), within a unit of the float sum, and the order
+/// does matter to the float sum of the same terms (so the test can tell).
+#[test]
+fn sized_pair_sums_are_the_same_bits_in_any_order() {
+    let grid = crate::grid::CellGrid::new([0.0; 3], [12.0, 10.0, 8.0], [true, true, false], 2.4);
+    let mut st = crate::rng::CellStream::new(3, 1, 4);
+    let n = 300;
+    let pos: Vec<[f64; 3]> = (0..n)
+        .map(|_| {
+            [
+                6.0 + 3.0 * st.uniform(),
+                5.0 + 3.0 * st.uniform(),
+                4.0 + 3.0 * st.uniform(),
+            ]
+        })
+        .collect();
+    let r: Vec<f64> = (0..n).map(|_| 0.4 + 0.6 * st.uniform()).collect();
+    let exact = Exact { pos: &pos, r: &r };
+    let law = exact_law(&grid, 0.4);
+    let (pi, ri) = (pos[0], r[0]);
+    let all: Vec<u32> = (1..n as u32).collect();
+    let touching: Vec<u32> = all
+        .iter()
+        .copied()
+        .filter(|&q| law.sum::<false, false>(exact, &[q], pi, ri).0 != [0.0; 3])
+        .collect();
+    assert!(touching.len() > 20, "{}", touching.len());
+    let mut reversed = touching.clone();
+    reversed.reverse();
+    let mut shuffled = all.clone();
+    shuffled.sort_by_key(|&q| crate::rng::mix(9, q as u64));
+    let bits = |x: [f64; 3]| x.map(f64::to_bits);
+    let reference = law.sum::<false, false>(exact, &touching, pi, ri).0;
+    for hits in [&reversed, &all, &shuffled] {
+        assert_eq!(
+            bits(law.sum::<false, false>(exact, hits, pi, ri).0),
+            bits(reference)
+        );
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 checked.
+            let b = unsafe { law.sum_avx2::<false, false>(exact, hits, pi, ri) };
+            assert_eq!(bits(b.0), bits(reference));
+        }
+    }
+    // The float sums of the same terms (the pair law's, unrounded), in
+    // several orders.
+    let term = |q: u32| {
+        let (pj, rj) = (pos[q as usize], r[q as usize]);
+        let d = [0, 1, 2].map(|k| pi[k] - pj[k]);
+        let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let s = ((ri + rj) * law.inflate / dist - 1.0)
+            * super::pair::weight(ri.min(rj), 1.0 / law.r_min);
+        d.map(|x| s * x)
+    };
+    let float = |hits: &[u32]| {
+        hits.iter().fold([0.0f64; 3], |a, &q| {
+            let t = term(q);
+            [a[0] + t[0], a[1] + t[1], a[2] + t[2]]
+        })
+    };
+    let forward = float(&touching);
+    let unit = law.fixed_scale(ri).1;
+    for k in 0..3 {
+        assert!(
+            (reference[k] - forward[k]).abs() <= touching.len() as f64 * unit,
+            "{k}: {} against {}",
+            reference[k],
+            forward[k]
+        );
+    }
+    let differs = (0..20u64).any(|seed| {
+        let mut order = touching.clone();
+        order.sort_by_key(|&q| crate::rng::mix(seed, q as u64));
+        bits(float(&order)) != bits(forward)
+    });
+    assert!(
+        differs,
+        "the float sums agree in every order: no test of order"
+    );
 }

@@ -1,6 +1,7 @@
 //! The pair law's AVX2 kernels: the single-precision prefilter, eight
 //! candidates at a time, and the pair sum, four at a time (the same
-//! operations as the portable code, lane by lane, so the same bits).
+//! operations as the portable code, lane by lane, and the same exact
+//! fixed-point sum, so the same bits).
 
 use super::*;
 
@@ -169,10 +170,15 @@ impl PairLaw {
         // candidates of a large sphere are far (the skip saves 2-4 % on
         // the lognormal box of 6).
         let skip_far = !MONO && self.inflate >= 1.0 + 1e-9;
-        let mut acc = [0.0f64; 3];
-        // The order-free figures stay in vectors (a minimum, a maximum, a
-        // count and an any: the same values whatever the lane order); only
-        // the force is summed lane by lane, in order.
+        let (fixed, inv_fixed) = self.fixed_scale(ri);
+        let (fixed_v, magic_v) = (_mm256_set1_pd(fixed), _mm256_set1_pd(MAGIC));
+        let mut acc_v = [_mm256_setzero_si256(); 3];
+        let mut terms = 0u64; // lanes added (each with `MAGIC`'s bits)
+                              // One radius: the force in order, lane by lane.
+        let mut ordered = [0.0f64; 3];
+        // The other figures stay in vectors (sizes: the force's fixed-point
+        // units, an exact sum; a minimum, a maximum, a count and an any),
+        // the same values whatever the lane order.
         let mut nearest_v = _mm256_set1_pd(f64::INFINITY);
         let mut worst_v = zero_v;
         let mut ends = 0u64;
@@ -239,18 +245,28 @@ impl PairLaw {
                 s = _mm256_mul_pd(s, w);
             }
             let s = _mm256_and_pd(inside, s);
-            let f = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
-            let mut out = [[0.0f64; 4]; 3];
-            for k in 0..3 {
-                _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
-            }
-            // In lane order; a lane beyond the contact or the group adds an
-            // exact zero.
-            let [fx, fy, fz] = out;
-            for ((x, y), z) in fx.iter().zip(&fy).zip(&fz) {
-                acc[0] += x;
-                acc[1] += y;
-                acc[2] += z;
+            // A lane beyond the contact or the group adds an exact zero.
+            if MONO {
+                let f = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
+                let mut out = [[0.0f64; 4]; 3];
+                for k in 0..3 {
+                    _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
+                }
+                let [fx, fy, fz] = out;
+                for ((x, y), z) in fx.iter().zip(&fy).zip(&fz) {
+                    ordered[0] += x;
+                    ordered[1] += y;
+                    ordered[2] += z;
+                }
+            } else {
+                // Each lane's fixed-point units (an exact zero: `MAGIC`'s
+                // bits).
+                for k in 0..3 {
+                    let f = _mm256_mul_pd(_mm256_mul_pd(s, d[k]), fixed_v);
+                    let f = _mm256_add_pd(f, magic_v);
+                    acc_v[k] = _mm256_add_epi64(acc_v[k], _mm256_castpd_si256(f));
+                }
+                terms += 4;
             }
             zero |= _mm256_movemask_pd(_mm256_and_pd(
                 _mm256_cmp_pd::<_CMP_EQ_OQ>(d2, zero_v),
@@ -270,6 +286,16 @@ impl PairLaw {
             let mut t = [0.0f64; 4];
             _mm256_storeu_pd(t.as_mut_ptr(), v);
             t
+        };
+        let acc = if MONO {
+            ordered
+        } else {
+            acc_v.map(|v| {
+                let mut t = [0u64; 4];
+                _mm256_storeu_si256(t.as_mut_ptr() as *mut __m256i, v);
+                let sum = t.iter().fold(0u64, |a, &x| a.wrapping_add(x));
+                unfixed(sum, terms, inv_fixed)
+            })
         };
         let nearest = lanes(nearest_v).into_iter().fold(f64::INFINITY, f64::min);
         let mut worst = lanes(worst_v).into_iter().fold(0.0f64, f64::max);
