@@ -210,7 +210,11 @@ impl PairLaw {
         let inv_r_min = self.inv_r_min();
         let delta = |q: usize| self.delta::<FOLD>(exact, q, pi);
         let contact_mono = 2.0 * ri * inflate;
-        let (fixed, inv_fixed) = self.fixed_scale(ri);
+        let (fixed, inv_fixed) = if MONO {
+            (0.0, 0.0) // one radius sums its floats in order
+        } else {
+            self.fixed_scale(ri)
+        };
         let mut acc = [0u64; 3];
         let mut ordered = [0.0f64; 3];
         let mut nearest = f64::INFINITY;

@@ -170,7 +170,11 @@ impl PairLaw {
         // candidates of a large sphere are far (the skip saves 2-4 % on
         // the lognormal box of 6).
         let skip_far = !MONO && self.inflate >= 1.0 + 1e-9;
-        let (fixed, inv_fixed) = self.fixed_scale(ri);
+        let (fixed, inv_fixed) = if MONO {
+            (0.0, 0.0) // one radius sums its floats in order
+        } else {
+            self.fixed_scale(ri)
+        };
         let (fixed_v, magic_v) = (_mm256_set1_pd(fixed), _mm256_set1_pd(MAGIC));
         let mut acc_v = [_mm256_setzero_si256(); 3];
         let mut terms = 0u64; // lanes added (each with `MAGIC`'s bits)
