@@ -170,15 +170,7 @@ fn run_with<C: Count>(
     let mut top = top_count(states);
     let mut m = start.unwrap_or(u32::MAX).min(top);
     while m >= 1 {
-        let marked: u64 = states[owned.clone()]
-            .par_iter_mut()
-            .enumerate()
-            .map(|(k, s)| {
-                let take = alive(*s) && count[k].get() >= m;
-                *s |= if take { state::CANDIDATE } else { 0 };
-                take as u64
-            })
-            .sum();
+        let (work, marked) = mark(ctx, &count, states, m);
         ghost::refresh_halo(plan, ctx.comm, ctx.store, states);
         let gone =
             |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
@@ -192,7 +184,7 @@ fn run_with<C: Count>(
             // Every marked count is m: deleted if and only if no earlier
             // marked neighbour is (see the module's doc). Counts are not
             // read, so their decrements need no ordering.
-            ctx.decide(states, pending, include, |_, id, conflicts, s| {
+            ctx.decide_cells(work, states, pending, include, |_, id, conflicts, s| {
                 let mine = ctx.priority(id);
                 let mut waits = false;
                 for (j, idj) in conflicts.iter() {
@@ -228,7 +220,7 @@ fn run_with<C: Count>(
             // count then (a neighbour's decrements are released with its
             // state and acquired here). Ghosts deleted this round are
             // subtracted where they are seen, and from the counts after.
-            ctx.decide(states, pending, include, |i, id, conflicts, s| {
+            ctx.decide_cells(work, states, pending, include, |i, id, conflicts, s| {
                 let mine = ctx.priority(id);
                 let mut ghosts_gone = 0;
                 for (j, idj) in conflicts.iter() {
@@ -279,26 +271,8 @@ fn run_with<C: Count>(
         }
         // One pass: deletions of the round, remaining pairs (each counted
         // by both of its candidates' owners), the next threshold; flags cleared.
-        let box_volume = plan.grid.volume();
-        let (deleted, volume, counted, top_left) = states[owned.clone()]
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(4096)
-            .map(|(k, s)| {
-                let was_gone = gone(*s);
-                let volume = if was_gone {
-                    volume_fixed(ctx.store.r(owned.start + k), box_volume)
-                } else {
-                    0
-                };
-                *s &= !(state::CANDIDATE | state::DECIDED);
-                let n = if alive(*s) { count[k].get() } else { 0 };
-                (was_gone as u64, volume, n as u64, n)
-            })
-            .reduce(
-                || (0, 0, 0, 0),
-                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3.max(b.3)),
-            );
+        let (deleted, volume, counted, top_left) =
+            round_end(ctx, &count, &mut states[owned.clone()]);
         let (below, rest) = states.split_at_mut(owned.start);
         for s in below.iter_mut().chain(&mut rest[owned.len()..]) {
             *s &= !(state::CANDIDATE | state::DECIDED);
@@ -316,4 +290,83 @@ fn run_with<C: Count>(
         m = round.next_threshold;
     }
     Ok(())
+}
+
+/// Marks the owned candidates still present whose count is at least `m`,
+/// in one pass over the owned cells: returns the cells holding one
+/// (ascending, the round's work) and how many were marked.
+fn mark<C: Count>(ctx: &Context, count: &[C], states: &mut [u8], m: u32) -> (Vec<u32>, u64) {
+    let store = ctx.store;
+    let first = store.owned(ctx.plan).start;
+    let shared = super::as_atomic(states);
+    ctx.plan
+        .owned_cells()
+        .into_par_iter()
+        .with_min_len(256)
+        .fold(
+            || (Vec::new(), 0),
+            |(mut cells, mut marked), c| {
+                let before = marked;
+                for i in store.cell(c) {
+                    let s = load(shared, i);
+                    if s & state::DELETED == 0 && count[i - first].get() >= m {
+                        shared[i].store(s | state::CANDIDATE, Ordering::Relaxed);
+                        marked += 1;
+                    }
+                }
+                if marked > before {
+                    cells.push(c as u32);
+                }
+                (cells, marked)
+            },
+        )
+        .reduce(
+            || (Vec::new(), 0),
+            |(mut a, m), (b, n)| {
+                a.extend(b);
+                (a, m + n)
+            },
+        )
+}
+
+/// The end of a round over the owned `states` and their `count`s, in one
+/// pass of plain loops over chunks: the round's deletions and their
+/// volume, the remaining pairs (each counted by both of its candidates'
+/// owners) and the largest count left; the round's flags cleared.
+fn round_end<C: Count>(ctx: &Context, count: &[C], states: &mut [u8]) -> (u64, u128, u64, u32) {
+    const CHUNK: usize = 1 << 14;
+    let first = ctx.store.owned(ctx.plan).start;
+    let box_volume = ctx.plan.grid.volume();
+    let uniform = ctx.store.radius.uniform();
+    let gone_bits = state::CANDIDATE | state::DELETED;
+    let (deleted, volume, counted, top) = states
+        .par_chunks_mut(CHUNK)
+        .zip(count.par_chunks(CHUNK))
+        .enumerate()
+        .map(|(part, (states, count))| {
+            let (mut deleted, mut volume, mut counted, mut top) = (0u64, 0u128, 0u64, 0u32);
+            for (k, (s, c)) in states.iter_mut().zip(count).enumerate() {
+                let was_gone = *s & gone_bits == gone_bits;
+                if was_gone && uniform.is_none() {
+                    volume += volume_fixed(ctx.store.r(first + part * CHUNK + k), box_volume);
+                }
+                deleted += was_gone as u64;
+                *s &= !(state::CANDIDATE | state::DECIDED);
+                let n = if *s & state::DELETED == 0 { c.get() } else { 0 };
+                counted += n as u64;
+                top = top.max(n);
+            }
+            (deleted, volume, counted, top)
+        })
+        .reduce(
+            || (0, 0, 0, 0),
+            |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3.max(b.3)),
+        );
+    // One radius: every deletion has the same fixed-point volume, so the
+    // sum is their number times it, exactly.
+    let volume = match uniform {
+        Some(r) => deleted as u128 * volume_fixed(r, box_volume),
+        None => volume,
+    };
+    (deleted, volume, counted, top)
 }

@@ -249,9 +249,23 @@ impl<'a> Context<'a> {
         rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
     ) -> u64 {
         let open = |s: u8| pending(s) && s & state::DECIDED == 0;
+        let work = self.owned_cells_where(|i| open(states[i]));
+        self.decide_cells(work, states, pending, include, rule)
+    }
+
+    /// [`Self::decide`] where `work` (ascending) are the owned cells that
+    /// hold a pending candidate, already known.
+    pub fn decide_cells(
+        &self,
+        mut work: Vec<u32>,
+        states: &mut [u8],
+        pending: impl Fn(u8) -> bool + Sync,
+        include: impl Fn(u8) -> bool + Sync,
+        rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
+    ) -> u64 {
+        let open = |s: u8| pending(s) && s & state::DECIDED == 0;
         // The gather tests every neighbouring row: by table, without a branch.
         let included: [bool; 256] = std::array::from_fn(|s| include(s as u8));
-        let mut work = self.owned_cells_where(|i| open(states[i]));
         let mut rounds = 0;
         loop {
             rounds += 1;
@@ -460,8 +474,26 @@ mod tests {
                 }
             }
             let mut states = vec![0u8; n];
-            min_overlaps::run(&ctx, &mut states, start, |_, _| Ok(())).unwrap();
+            // The rounds' figures add up to what a pass over the deleted
+            // candidates gives (their volume exactly, in fixed point).
+            let (mut deleted, mut volume, mut last_pairs) = (0, 0, u64::MAX);
+            min_overlaps::run(&ctx, &mut states, start, |round, _| {
+                deleted += round.deleted;
+                volume += round.deleted_volume;
+                last_pairs = round.overlapping_pairs;
+                Ok(())
+            })
+            .unwrap();
             assert_eq!(alive, kept(&states), "{psd}, start {start:?}");
+            let gone: Vec<usize> = (0..n).filter(|&i| !alive[i]).collect();
+            assert_eq!(deleted, gone.len() as u64, "{psd}");
+            let box_volume = grid.volume();
+            let expected: u128 = gone
+                .iter()
+                .map(|&i| crate::measure::volume_fixed(p.r(i), box_volume))
+                .sum();
+            assert_eq!(volume, expected, "{psd}");
+            assert_eq!(last_pairs, 0, "{psd}");
             assert!(alive.iter().filter(|&&a| a).count() > 10);
         }
     }

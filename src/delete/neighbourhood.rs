@@ -212,16 +212,40 @@ impl Neighbourhood {
                     let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
                     let bounds = [bound(1), bound(2)];
                     let firsts = [rows.start, bounds[0], bounds[1]];
-                    for e in start..n {
-                        let i = self.row[e] as usize;
-                        let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
+                    // Each cell's image offset and key looked up, not
+                    // built per entry; slices of one length each, so the
+                    // loop checks one bound per entry, not one per array.
+                    let ats: [[f64; 3]; 3] = std::array::from_fn(|k| {
                         let mut at = base;
                         at[d] = run.offset[k] as f64 * UNIT;
-                        self.x[e] = at[0] + store.offset[0][i] as f64;
-                        self.y[e] = at[1] + store.offset[1][i] as f64;
-                        self.z[e] = at[2] + store.offset[2][i] as f64;
-                        let key = first_key + (run.first + k) as u64;
-                        self.id[e] = particle_id(key, (i - firsts[k]) as u64);
+                        at
+                    });
+                    let ids: [u64; 3] = std::array::from_fn(|k| {
+                        particle_id(first_key + (run.first + k) as u64, 0)
+                            .wrapping_sub(firsts[k] as u64)
+                    });
+                    let len = rows.len();
+                    let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
+                    let entries = self.x[start..n]
+                        .iter_mut()
+                        .zip(&mut self.y[start..n])
+                        .zip(&mut self.z[start..n])
+                        .zip(&mut self.id[start..n])
+                        .zip(&self.row[start..n]);
+                    for ((((x, y), z), id), &i) in entries {
+                        let i = i as usize;
+                        let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
+                        let q = i - rows.start;
+                        if q >= len {
+                            unreachable!("a gathered row is in its run");
+                        }
+                        let at = &ats[k];
+                        *x = at[0] + o0[q] as f64;
+                        *y = at[1] + o1[q] as f64;
+                        *z = at[2] + o2[q] as f64;
+                        // The cell's key in the high bits, the row's index
+                        // in its cell in the low: `particle_id(key, i - first)`.
+                        *id = ids[k].wrapping_add(i as u64);
                     }
                     if let Some(v) = per_particle {
                         for e in start..n {
