@@ -3,8 +3,8 @@
 //! packing's plots and conversions): their options and their runs.
 
 use super::{
-    check_threads, checkpoint_every, exit_status, mpiio_hint, print_clap_error, start_threads, Cli,
-    MAX_THREADS,
+    check_threads, checkpoint_every, exit_status, mpiio_hint, print_clap_error, print_error,
+    start_threads, Cli, MAX_THREADS,
 };
 use crate::comm::Comm;
 use crate::error::{Error, Result};
@@ -287,7 +287,7 @@ pub(super) fn report_with(args: &[String], comm: &dyn Comm) -> i32 {
             0
         }
         Err(e) => {
-            eprintln!("packgen: error: {e}");
+            print_error(&e);
             e.exit_code()
         }
     }
@@ -311,7 +311,7 @@ pub(super) fn plan_with(args: &[String], comm: &dyn Comm) -> i32 {
         }
         Err(e) => {
             if comm.rank() == 0 {
-                eprintln!("packgen: error: {e}");
+                print_error(&e);
             }
             e.exit_code()
         }
@@ -334,7 +334,7 @@ pub(super) fn export_with(args: &[String], comm: &dyn Comm) -> i32 {
     match options.and_then(|o| crate::export::export(&o)) {
         Ok(_) => 0,
         Err(e) => {
-            eprintln!("packgen: error: {e}");
+            print_error(&e);
             e.exit_code()
         }
     }

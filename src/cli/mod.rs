@@ -302,16 +302,26 @@ fn exit_status(run: Result<()>, comm: &dyn Comm) -> i32 {
         Err(e) if e.is_local() && comm.size() > 1 => {
             // The other ranks wait for this one in some collective: say it
             // here and end them all, rather than hang.
-            eprintln!("packgen: error: {e}");
+            print_error(&e);
             comm.abort(e.exit_code())
         }
         Err(e) => {
             if comm.rank() == 0 {
-                eprintln!("packgen: error: {e}");
+                print_error(&e);
             }
             e.exit_code()
         }
     }
+}
+
+/// Prints `packgen: error: {message}` on standard error in one write, so
+/// that nothing else written to the same pipe (other ranks, mpirun's own
+/// abort notice) can land inside the line: `eprintln!` writes each piece of
+/// its format on its own.
+pub(crate) fn print_error(message: impl std::fmt::Display) {
+    use std::io::Write;
+    let line = format!("packgen: error: {message}\n");
+    let _ = std::io::stderr().lock().write_all(line.as_bytes());
 }
 
 /// Prints a parse error as one line (help and version as they are) on rank 0.
@@ -325,10 +335,7 @@ fn print_clap_error(e: clap::Error, comm: &dyn Comm) -> i32 {
             _ => {
                 let text = e.to_string();
                 let first = text.lines().next().unwrap_or("invalid arguments");
-                eprintln!(
-                    "packgen: error: {}",
-                    first.trim_start_matches("error: ").trim()
-                );
+                print_error(first.trim_start_matches("error: ").trim());
             }
         }
     }
