@@ -77,6 +77,18 @@ macro_rules! count_impl {
 count_impl!(AtomicU16, u16);
 count_impl!(AtomicU32, u32);
 
+/// The candidate is still present.
+#[inline]
+fn alive(s: u8) -> bool {
+    s & state::DELETED == 0
+}
+
+/// The candidate was marked and deleted in the current round.
+#[inline]
+fn gone(s: u8) -> bool {
+    s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED)
+}
+
 /// Bytes per candidate the counts take.
 pub fn count_bytes(ctx: &Context) -> usize {
     if wide_counts(ctx) {
@@ -123,7 +135,6 @@ fn run_with<C: Count>(
 ) -> crate::Result<()> {
     let plan = ctx.plan;
     let owned = ctx.store.owned(plan);
-    let alive = |s: u8| s & state::DELETED == 0;
     let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
     let slot = |i: usize| &count[i - owned.start];
     {
@@ -172,8 +183,6 @@ fn run_with<C: Count>(
     while m >= 1 {
         let (work, marked) = mark(ctx, &count, states, m);
         ghost::refresh_halo(plan, ctx.comm, ctx.store, states);
-        let gone =
-            |s: u8| s & (state::CANDIDATE | state::DELETED) == (state::CANDIDATE | state::DELETED);
         let pending = |s: u8| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE;
         let include = |s: u8| alive(s) || gone(s);
         // Only marked candidates can go this round; a deleted owned one
@@ -309,7 +318,7 @@ fn mark<C: Count>(ctx: &Context, count: &[C], states: &mut [u8], m: u32) -> (Vec
                 let before = marked;
                 for i in store.cell(c) {
                     let s = load(shared, i);
-                    if s & state::DELETED == 0 && count[i - first].get() >= m {
+                    if alive(s) && count[i - first].get() >= m {
                         shared[i].store(s | state::CANDIDATE, Ordering::Relaxed);
                         marked += 1;
                     }
@@ -338,7 +347,6 @@ fn round_end<C: Count>(ctx: &Context, count: &[C], states: &mut [u8]) -> (u64, u
     let first = ctx.store.owned(ctx.plan).start;
     let box_volume = ctx.plan.grid.volume();
     let uniform = ctx.store.radius.uniform();
-    let gone_bits = state::CANDIDATE | state::DELETED;
     let (deleted, volume, counted, top) = states
         .par_chunks_mut(CHUNK)
         .zip(count.par_chunks(CHUNK))
@@ -346,13 +354,13 @@ fn round_end<C: Count>(ctx: &Context, count: &[C], states: &mut [u8]) -> (u64, u
         .map(|(part, (states, count))| {
             let (mut deleted, mut volume, mut counted, mut top) = (0u64, 0u128, 0u64, 0u32);
             for (k, (s, c)) in states.iter_mut().zip(count).enumerate() {
-                let was_gone = *s & gone_bits == gone_bits;
+                let was_gone = gone(*s);
                 if was_gone && uniform.is_none() {
                     volume += volume_fixed(ctx.store.r(first + part * CHUNK + k), box_volume);
                 }
                 deleted += was_gone as u64;
                 *s &= !(state::CANDIDATE | state::DECIDED);
-                let n = if *s & state::DELETED == 0 { c.get() } else { 0 };
+                let n = if alive(*s) { c.get() } else { 0 };
                 counted += n as u64;
                 top = top.max(n);
             }
