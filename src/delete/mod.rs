@@ -19,6 +19,7 @@ pub mod levels;
 pub mod min_overlaps;
 pub mod neighbourhood;
 pub mod priority;
+pub mod row_scan;
 pub mod to_target;
 
 use crate::candidates::Candidates;
@@ -42,6 +43,10 @@ pub mod state {
     /// The particle takes part in the current round (algorithm 2).
     pub const CANDIDATE: u8 = 4;
 }
+
+/// Up to this many searched rows in a cell read the store in place
+/// ([`row_scan`]); more share one gathered neighbourhood.
+const SCAN_IN_PLACE: usize = 3;
 
 /// What the deletion algorithms look at: the held candidates and the
 /// overlap that counts as a conflict.
@@ -132,13 +137,27 @@ impl<'a> Context<'a> {
         mut visit: impl FnMut(usize, u64, Conflicts),
     ) {
         let rows = self.store.cell(c);
-        if !rows.clone().any(&select) {
+        let selected = rows.clone().filter(|&i| select(i)).count();
+        if selected == 0 {
             return;
         }
         if let Some(search) = &self.levels {
             for i in rows.filter(|&i| select(i)) {
                 let id = levels::id_of(self.plan, self.store, c, i);
                 visit(i, id, search.conflicts(nb, self, c, i, &include));
+            }
+            return;
+        }
+        if let (Some(r), true) = (self.store.radius.uniform(), selected <= SCAN_IN_PLACE) {
+            let (plan, store) = (self.plan, self.store);
+            for i in rows.filter(|&i| select(i)) {
+                let id = store.id(plan, c, i);
+                let scan = nb.row_scan();
+                visit(
+                    i,
+                    id,
+                    scan.conflicts(plan, store, c, i, &include, &self.reach, r),
+                );
             }
             return;
         }

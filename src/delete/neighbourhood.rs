@@ -8,12 +8,13 @@
 //! pair (i, j) gives the same bits from either side, in any cell frame, on
 //! any rank. The test itself is branch-free over the gathered arrays.
 
+use super::row_scan::RowScan;
 use crate::candidates::{CandidateRadii, Candidates};
 use crate::insert::{particle_id, OFFSET_BITS};
 use crate::plan::Plan;
 
 /// One lattice unit in cell edges.
-const UNIT: f64 = (1u64 << OFFSET_BITS) as f64;
+pub(super) const UNIT: f64 = (1u64 << OFFSET_BITS) as f64;
 /// Entries tested together (a bit mask each): a fixed-length inner loop
 /// the compiler turns into vector instructions.
 const BLOCK: usize = 8;
@@ -47,6 +48,8 @@ pub struct Neighbourhood {
     /// hits in level order.
     level_runs: Vec<(usize, usize)>,
     level_hits: Vec<u32>,
+    /// Scratch of the searches without a gather.
+    row_scan: RowScan,
 }
 
 /// The conflicts of one candidate: (row, id) of each, in gather order (the
@@ -111,27 +114,48 @@ fn axis_neighbours(plan: &Plan, axis: usize, c: usize) -> ([(usize, i64); 3], us
     (out, len)
 }
 
+/// Calls `f(first_cell, first_key, [oa, ob])` for each line of the
+/// neighbourhood of the cell at `cc` held here: the local index and global
+/// key of the line's first cell along the fastest axis and its image
+/// offsets in cells along the other two (`order[0]`, `order[1]`).
+#[inline(always)]
+pub(super) fn for_each_line(plan: &Plan, cc: [usize; 3], mut f: impl FnMut(usize, u64, [i64; 2])) {
+    let [a, b, _] = plan.grid.order;
+    let (na, la) = axis_neighbours(plan, a, cc[a]);
+    let (nb, lb) = axis_neighbours(plan, b, cc[b]);
+    for &(xa, oa) in &na[..la] {
+        for &(xb, ob) in &nb[..lb] {
+            let mut line = [0; 3];
+            line[a] = xa;
+            line[b] = xb;
+            if let Some(first_cell) = plan.local_of_coords(line) {
+                f(first_cell, plan.grid.index(line), [oa, ob]);
+            }
+        }
+    }
+}
+
 /// Neighbouring cells along the fastest axis, as runs of consecutive cells
 /// (consecutive rows): one run, or two where the axis wraps.
-struct Runs {
-    runs: [Run; 3],
-    len: usize,
+pub(super) struct Runs {
+    pub(super) runs: [Run; 3],
+    pub(super) len: usize,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
-struct Run {
+pub(super) struct Run {
     /// Coordinate of the run's first cell.
-    first: usize,
+    pub(super) first: usize,
     /// Cells in the run (1 to 3).
-    len: usize,
+    pub(super) len: usize,
     /// Image offset (-1, 0, +1) of each cell.
-    offset: [i64; 3],
+    pub(super) offset: [i64; 3],
     /// Which cell of the run is the centre, if any.
     centre: Option<usize>,
 }
 
 impl Runs {
-    fn along(plan: &Plan, axis: usize, c: usize) -> Self {
+    pub(super) fn along(plan: &Plan, axis: usize, c: usize) -> Self {
         let (mut cells, len) = axis_neighbours(plan, axis, c);
         cells[..len].sort_by_key(|&(x, _)| x);
         let mut runs = [Run::default(); 3];
@@ -155,7 +179,7 @@ impl Runs {
         Runs { runs, len: n }
     }
 
-    fn iter(&self) -> impl Iterator<Item = &Run> {
+    pub(super) fn iter(&self) -> impl Iterator<Item = &Run> {
         self.runs[..self.len].iter()
     }
 }
@@ -179,89 +203,78 @@ impl Neighbourhood {
         let g = &plan.grid;
         let [a, b, d] = g.order;
         let cc = plan.coords_of_local(c);
-        let (na, la) = axis_neighbours(plan, a, cc[a]);
-        let (nb, lb) = axis_neighbours(plan, b, cc[b]);
         let runs = Runs::along(plan, d, cc[d]);
         let per_particle = store.radius.coded();
         let mut n = 0;
         self.centre = 0..0;
-        for &(xa, oa) in &na[..la] {
-            for &(xb, ob) in &nb[..lb] {
-                let mut line = [0; 3];
-                line[a] = xa;
-                line[b] = xb;
-                let Some(first_cell) = plan.local_of_coords(line) else {
-                    continue;
-                };
-                let first_key = g.index(line);
-                let mut base = [0.0; 3];
-                base[a] = oa as f64 * UNIT;
-                base[b] = ob as f64 * UNIT;
-                for run in runs.iter() {
-                    let cells = first_cell + run.first..first_cell + run.first + run.len;
-                    let rows = store.cell_start[cells.start] as usize
-                        ..store.cell_start[cells.end] as usize;
-                    self.reserve(n + rows.len() + BLOCK);
-                    let start = n;
-                    for i in rows.clone() {
-                        self.row[n] = i as u32;
-                        n += include(i) as usize;
+        for_each_line(plan, cc, |first_cell, first_key, [oa, ob]| {
+            let mut base = [0.0; 3];
+            base[a] = oa as f64 * UNIT;
+            base[b] = ob as f64 * UNIT;
+            for run in runs.iter() {
+                let cells = first_cell + run.first..first_cell + run.first + run.len;
+                let rows =
+                    store.cell_start[cells.start] as usize..store.cell_start[cells.end] as usize;
+                self.reserve(n + rows.len() + BLOCK);
+                let start = n;
+                for i in rows.clone() {
+                    self.row[n] = i as u32;
+                    n += include(i) as usize;
+                }
+                // Row boundaries of the run's cells: an entry's cell is
+                // the number of boundaries at or below its row.
+                let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
+                let bounds = [bound(1), bound(2)];
+                let firsts = [rows.start, bounds[0], bounds[1]];
+                // Each cell's image offset and key looked up, not
+                // built per entry; slices of one length each, so the
+                // loop checks one bound per entry, not one per array.
+                let ats: [[f64; 3]; 3] = std::array::from_fn(|k| {
+                    let mut at = base;
+                    at[d] = run.offset[k] as f64 * UNIT;
+                    at
+                });
+                let ids: [u64; 3] = std::array::from_fn(|k| {
+                    particle_id(first_key + (run.first + k) as u64, 0)
+                        .wrapping_sub(firsts[k] as u64)
+                });
+                let len = rows.len();
+                let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
+                let entries = self.x[start..n]
+                    .iter_mut()
+                    .zip(&mut self.y[start..n])
+                    .zip(&mut self.z[start..n])
+                    .zip(&mut self.id[start..n])
+                    .zip(&self.row[start..n]);
+                for ((((x, y), z), id), &i) in entries {
+                    let i = i as usize;
+                    let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
+                    let q = i - rows.start;
+                    if q >= len {
+                        unreachable!("a gathered row is in its run");
                     }
-                    // Row boundaries of the run's cells: an entry's cell is
-                    // the number of boundaries at or below its row.
-                    let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
-                    let bounds = [bound(1), bound(2)];
-                    let firsts = [rows.start, bounds[0], bounds[1]];
-                    // Each cell's image offset and key looked up, not
-                    // built per entry; slices of one length each, so the
-                    // loop checks one bound per entry, not one per array.
-                    let ats: [[f64; 3]; 3] = std::array::from_fn(|k| {
-                        let mut at = base;
-                        at[d] = run.offset[k] as f64 * UNIT;
-                        at
-                    });
-                    let ids: [u64; 3] = std::array::from_fn(|k| {
-                        particle_id(first_key + (run.first + k) as u64, 0)
-                            .wrapping_sub(firsts[k] as u64)
-                    });
-                    let len = rows.len();
-                    let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
-                    let entries = self.x[start..n]
-                        .iter_mut()
-                        .zip(&mut self.y[start..n])
-                        .zip(&mut self.z[start..n])
-                        .zip(&mut self.id[start..n])
-                        .zip(&self.row[start..n]);
-                    for ((((x, y), z), id), &i) in entries {
-                        let i = i as usize;
-                        let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
-                        let q = i - rows.start;
-                        if q >= len {
-                            unreachable!("a gathered row is in its run");
-                        }
-                        let at = &ats[k];
-                        *x = at[0] + o0[q] as f64;
-                        *y = at[1] + o1[q] as f64;
-                        *z = at[2] + o2[q] as f64;
-                        // The cell's key in the high bits, the row's index
-                        // in its cell in the low: `particle_id(key, i - first)`.
-                        *id = ids[k].wrapping_add(i as u64);
-                    }
-                    if let Some(v) = per_particle {
-                        for e in start..n {
-                            self.r[e] = v.get(self.row[e] as usize);
-                        }
-                    }
-                    if let (0, 0, Some(k)) = (oa, ob, run.centre) {
-                        let ends = [bounds[0], bounds[1], rows.end];
-                        let entries = &self.row[start..n];
-                        let lo = entries.partition_point(|&i| (i as usize) < firsts[k]);
-                        let hi = entries.partition_point(|&i| (i as usize) < ends[k]);
-                        self.centre = start + lo..start + hi;
+                    let at = &ats[k];
+                    *x = at[0] + o0[q] as f64;
+                    *y = at[1] + o1[q] as f64;
+                    *z = at[2] + o2[q] as f64;
+                    // The cell's key in the high bits, the row's index
+                    // in its cell in the low: `particle_id(key, i - first)`.
+                    *id = ids[k].wrapping_add(i as u64);
+                }
+                if let Some(v) = per_particle {
+                    for e in start..n {
+                        self.r[e] = v.get(self.row[e] as usize);
                     }
                 }
+                if let (0, 0, Some(k)) = (oa, ob, run.centre) {
+                    let ends = [bounds[0], bounds[1], rows.end];
+                    let entries = &self.row[start..n];
+                    let lo = entries.partition_point(|&i| (i as usize) < firsts[k]);
+                    let hi = entries.partition_point(|&i| (i as usize) < ends[k]);
+                    self.centre = start + lo..start + hi;
+                }
             }
-        }
+        });
         self.len = n;
         // Pad to a whole block with entries beyond any reach.
         let padded = n.div_ceil(BLOCK) * BLOCK;
@@ -323,6 +336,12 @@ impl Neighbourhood {
             id: &self.id,
             hits: &self.hits[..n],
         }
+    }
+
+    /// The scratch of the searches that read the store in place.
+    #[inline]
+    pub fn row_scan(&mut self) -> &mut RowScan {
+        &mut self.row_scan
     }
 
     /// The level search's scratch: runs and hits.
