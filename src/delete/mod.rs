@@ -137,7 +137,12 @@ impl<'a> Context<'a> {
         mut visit: impl FnMut(usize, u64, Conflicts),
     ) {
         let rows = self.store.cell(c);
-        let selected = rows.clone().filter(|&i| select(i)).count();
+        // Counted only as far as the choice of search needs.
+        let selected = rows
+            .clone()
+            .filter(|&i| select(i))
+            .take(SCAN_IN_PLACE + 1)
+            .count();
         if selected == 0 {
             return;
         }

@@ -138,8 +138,8 @@ pub(super) fn for_each_line(plan: &Plan, cc: [usize; 3], mut f: impl FnMut(usize
 /// Neighbouring cells along the fastest axis, as runs of consecutive cells
 /// (consecutive rows): one run, or two where the axis wraps.
 pub(super) struct Runs {
-    pub(super) runs: [Run; 3],
-    pub(super) len: usize,
+    runs: [Run; 3],
+    len: usize,
 }
 
 #[derive(Debug, Clone, Copy, Default)]

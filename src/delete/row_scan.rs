@@ -4,8 +4,8 @@
 //! A gather converts a whole neighbourhood (about 27 cells' rows) once so
 //! that many searches can share it: worth it when most of a cell's rows
 //! are searched (algorithm 2's first count), not when one or two are
-//! (its rounds, where 1.3 gathers per deletion cost three quarters of the
-//! stage). This scan reads the up to nine lines of cells of
+//! (its rounds, where the gathers took 55 % of the instructions on the
+//! README's box of 60). This scan reads the up to nine lines of cells of
 //! [`super::neighbourhood`]'s layout in place, eight rows at a time, and
 //! tests each row's state only when it is within reach.
 //!
@@ -33,11 +33,9 @@ pub struct RowScan {
     /// Id bases (`particle_id(key, 0) - first row`) of the cells scanned:
     /// three per run, at most three runs on each of nine lines.
     bases: [u64; 81],
-    row: Vec<u32>,
+    /// The ids of the rows within reach, and which of those are kept.
     id: Vec<u64>,
-    /// `0, 1, 2, ...`: the hits of a [`Conflicts`] whose rows and ids are
-    /// already compact.
-    identity: Vec<u32>,
+    hits: Vec<u32>,
 }
 
 impl Default for RowScan {
@@ -46,9 +44,8 @@ impl Default for RowScan {
             near_row: Vec::new(),
             near_slot: Vec::new(),
             bases: [0; 81],
-            row: Vec::new(),
             id: Vec::new(),
-            identity: Vec::new(),
+            hits: Vec::new(),
         }
     }
 }
@@ -99,21 +96,19 @@ impl RowScan {
         centre: usize,
         include: impl Fn(usize) -> bool,
     ) -> Conflicts<'_> {
-        if self.row.len() < near {
-            self.row.resize(near, 0);
+        if self.id.len() < near {
             self.id.resize(near, 0);
+            self.hits.resize(near, 0);
         }
         let mut n = 0;
-        for (&i, &t) in self.near_row[..near].iter().zip(&self.near_slot[..near]) {
-            self.row[n] = i;
-            self.id[n] = self.bases[t as usize].wrapping_add(i as u64);
+        let rows = self.near_row[..near].iter().zip(&self.near_slot[..near]);
+        for (h, (&i, &t)) in rows.enumerate() {
+            self.id[h] = self.bases[t as usize].wrapping_add(i as u64);
+            self.hits[n] = h as u32;
             let i = i as usize;
             n += (i != centre && include(i)) as usize;
         }
-        if self.identity.len() < n {
-            self.identity = (0..n.max(2 * self.identity.len()) as u32).collect();
-        }
-        Conflicts::new(&self.row[..n], &self.id[..n], &self.identity[..n])
+        Conflicts::new(&self.near_row, &self.id, &self.hits[..n])
     }
 
     /// Writes the rows within reach of row `centre` of cell
@@ -142,11 +137,11 @@ impl RowScan {
         let unit = UNIT as i64;
         // Each run's cells' images along `d` less the centre, the same on
         // every line: the first one's and the rises past its boundaries.
-        let along: [(i32, [i32; 2]); 3] = std::array::from_fn(|k| {
-            let run = &runs.runs[k.min(runs.len.max(1) - 1)];
+        let mut along = [(0i32, [0i32; 2]); 3];
+        for (along, run) in along.iter_mut().zip(runs.iter()) {
             let image = run.offset.map(|o| (o * unit - at_centre[d]) as i32);
-            (image[0], [image[1] - image[0], image[2] - image[1]])
-        });
+            *along = (image[0], [image[1] - image[0], image[2] - image[1]]);
+        }
         // Rows within reach so far, and the id base slots used.
         let mut near = 0;
         let mut slot = 0;
