@@ -15,7 +15,7 @@
 //! its rank itself, so they need no search: 1.09e6 searches instead of
 //! 1.40e6 for the 1.19e6 candidates of `--box 100,100,100 --radius 1`.
 
-use super::{as_atomic, load, state, Context};
+use super::{as_atomic, load, state, Context, Search};
 use crate::particles::CellRows;
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
@@ -56,6 +56,7 @@ pub fn run_from(
     for b in first_band..bands {
         rounds += ctx.decide(
             states,
+            Search::Gathered,
             |s| alive(s) && band(s) == b,
             // Kept particles of earlier bands, and this band's own.
             |s| alive(s) && (s & state::DECIDED != 0 || band(s) == b),

@@ -296,7 +296,7 @@ pub fn id_of(plan: &Plan, store: &Candidates, c: usize, i: usize) -> u64 {
 mod tests {
     use super::*;
     use crate::comm::Local;
-    use crate::delete::Context;
+    use crate::delete::{Context, Search};
     use crate::grid::CellGrid;
     use crate::insert::InsertParams;
     use crate::psd::SizeDistribution;
@@ -309,12 +309,19 @@ mod tests {
         let mut out = vec![None; ctx.store.len()];
         let mut nb = Neighbourhood::default();
         for c in 0..ctx.plan.local_cells() {
-            ctx.visit_cell(&mut nb, c, &include, &include, |i, id, conflicts| {
-                assert_eq!(id, ctx.id(i));
-                let mut v: Vec<(usize, u64)> = conflicts.iter().collect();
-                v.sort_unstable();
-                out[i] = Some(v);
-            });
+            ctx.visit_cell(
+                &mut nb,
+                c,
+                Search::Gathered,
+                &include,
+                &include,
+                |i, id, conflicts| {
+                    assert_eq!(id, ctx.id(i));
+                    let mut v: Vec<(usize, u64)> = conflicts.iter().collect();
+                    v.sort_unstable();
+                    out[i] = Some(v);
+                },
+            );
         }
         out
     }

@@ -23,7 +23,7 @@
 //! a count is at most the candidates of 27 cells), else in 32.
 
 use super::neighbourhood::Neighbourhood;
-use super::{load, state, Context};
+use super::{load, state, Context, Search};
 use crate::ghost;
 use crate::measure::volume_fixed;
 use crate::particles::CellRows;
@@ -151,6 +151,7 @@ fn run_with<C: Count>(
             ctx.visit_cell(
                 nb,
                 c,
+                Search::InPlace,
                 |i| alive(snapshot[i]) && (!half || i >= first || ghost(i)),
                 |i| alive(snapshot[i]),
                 |i, _, conflicts| {
@@ -193,35 +194,42 @@ fn run_with<C: Count>(
             // Every marked count is m: deleted if and only if no earlier
             // marked neighbour is (see the module's doc). Counts are not
             // read, so their decrements need no ordering.
-            ctx.decide_cells(work, states, pending, include, |_, id, conflicts, s| {
-                let mine = ctx.priority(id);
-                let mut waits = false;
-                for (j, idj) in conflicts.iter() {
-                    let sj = load(s, j);
-                    if sj & state::CANDIDATE != 0 && ctx.priority(idj) < mine {
-                        if sj & state::DELETED != 0 {
-                            return Some(false);
-                        }
-                        waits |= sj & state::DECIDED == 0;
-                    }
-                }
-                if waits {
-                    return None;
-                }
-                // Lower its owned neighbours' counts; its undecided marked
-                // ones, all later (an earlier one would have made it wait),
-                // are kept: decided now.
-                for (j, _) in conflicts.iter() {
-                    let sj = load(s, j);
-                    if owned.contains(&j) && alive(sj) {
-                        slot(j).decrement();
-                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
-                            s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+            ctx.decide_cells(
+                work,
+                states,
+                Search::InPlace,
+                pending,
+                include,
+                |_, id, conflicts, s| {
+                    let mine = ctx.priority(id);
+                    let mut waits = false;
+                    for (j, idj) in conflicts.iter() {
+                        let sj = load(s, j);
+                        if sj & state::CANDIDATE != 0 && ctx.priority(idj) < mine {
+                            if sj & state::DELETED != 0 {
+                                return Some(false);
+                            }
+                            waits |= sj & state::DECIDED == 0;
                         }
                     }
-                }
-                Some(true)
-            });
+                    if waits {
+                        return None;
+                    }
+                    // Lower its owned neighbours' counts; its undecided marked
+                    // ones, all later (an earlier one would have made it wait),
+                    // are kept: decided now.
+                    for (j, _) in conflicts.iter() {
+                        let sj = load(s, j);
+                        if owned.contains(&j) && alive(sj) {
+                            slot(j).decrement();
+                            if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
+                                s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                    Some(true)
+                },
+            );
         } else if any_marked {
             // A first round below the top: a marked candidate is decided
             // only after every earlier marked neighbour, and a later one
@@ -229,29 +237,36 @@ fn run_with<C: Count>(
             // count then (a neighbour's decrements are released with its
             // state and acquired here). Ghosts deleted this round are
             // subtracted where they are seen, and from the counts after.
-            ctx.decide_cells(work, states, pending, include, |i, id, conflicts, s| {
-                let mine = ctx.priority(id);
-                let mut ghosts_gone = 0;
-                for (j, idj) in conflicts.iter() {
-                    let sj = s[j].load(Ordering::Acquire);
-                    if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
-                        if ctx.priority(idj) < mine {
-                            return None;
+            ctx.decide_cells(
+                work,
+                states,
+                Search::InPlace,
+                pending,
+                include,
+                |i, id, conflicts, s| {
+                    let mine = ctx.priority(id);
+                    let mut ghosts_gone = 0;
+                    for (j, idj) in conflicts.iter() {
+                        let sj = s[j].load(Ordering::Acquire);
+                        if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
+                            if ctx.priority(idj) < mine {
+                                return None;
+                            }
+                        } else if gone(sj) && !owned.contains(&j) {
+                            ghosts_gone += 1;
                         }
-                    } else if gone(sj) && !owned.contains(&j) {
-                        ghosts_gone += 1;
                     }
-                }
-                let delete = slot(i).get() - ghosts_gone >= m;
-                if delete {
-                    for (j, _) in conflicts.iter() {
-                        if owned.contains(&j) && alive(load(s, j)) {
-                            slot(j).decrement();
+                    let delete = slot(i).get() - ghosts_gone >= m;
+                    if delete {
+                        for (j, _) in conflicts.iter() {
+                            if owned.contains(&j) && alive(load(s, j)) {
+                                slot(j).decrement();
+                            }
                         }
                     }
-                }
-                Some(delete)
-            });
+                    Some(delete)
+                },
+            );
         }
         // Every ghost deleted this round lowers the counts of its owned
         // neighbours still present (the halo cells only).
@@ -266,6 +281,7 @@ fn run_with<C: Count>(
                     ctx.visit_cell(
                         nb,
                         c,
+                        Search::InPlace,
                         |i| gone(snapshot[i]) || alive(snapshot[i]),
                         |i| gone(snapshot[i]),
                         |_, _, conflicts| {

@@ -45,8 +45,27 @@ pub mod state {
 }
 
 /// Up to this many searched rows in a cell read the store in place
-/// ([`row_scan`]); more share one gathered neighbourhood.
+/// ([`row_scan`]) under [`Search::InPlace`]; more share one gathered
+/// neighbourhood.
 const SCAN_IN_PLACE: usize = 3;
+
+/// How the searched rows of a cell find their conflicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// One gather of the neighbourhood's included rows, shared by the
+    /// cell's searched rows. The choice when few rows are included: a
+    /// gather converts only those, and each search then tests only those
+    /// (algorithm 1's bands, priority's undecided and kept rows). Reading
+    /// the store in place there made algorithm 1's delete stage 30 %
+    /// slower (see the README).
+    Gathered,
+    /// A cell with at most [`SCAN_IN_PLACE`] searched rows reads each
+    /// straight from the store, testing every row of the neighbourhood
+    /// and the included state only of those within reach; more share one
+    /// gather. The choice when most rows are included (algorithm 2, whose
+    /// rounds search one or two rows of a cell among rows still present).
+    InPlace,
+}
 
 /// What the deletion algorithms look at: the held candidates and the
 /// overlap that counts as a conflict.
@@ -123,25 +142,30 @@ impl<'a> Context<'a> {
     }
 
     /// Calls `visit(row, id, conflicts)` for every row `i` of local cell `c`
-    /// for which `select(i)` holds, gathering once (and only if some row is
-    /// selected) the rows of the cell's neighbourhood for which `include`
-    /// holds: conflicts are looked for among those. `select` implies
+    /// for which `select(i)` holds, with its conflicts among the rows of the
+    /// cell's neighbourhood for which `include` holds, found as `search`
+    /// says (a gather only if some row is selected). `select` implies
     /// `include`.
     #[inline]
     pub fn visit_cell(
         &self,
         nb: &mut Neighbourhood,
         c: usize,
+        search: Search,
         include: impl Fn(usize) -> bool,
         select: impl Fn(usize) -> bool,
         mut visit: impl FnMut(usize, u64, Conflicts),
     ) {
         let rows = self.store.cell(c);
         // Counted only as far as the choice of search needs.
+        let in_place = match search {
+            Search::Gathered => 0,
+            Search::InPlace => SCAN_IN_PLACE,
+        };
         let selected = rows
             .clone()
             .filter(|&i| select(i))
-            .take(SCAN_IN_PLACE + 1)
+            .take(in_place + 1)
             .count();
         if selected == 0 {
             return;
@@ -153,7 +177,7 @@ impl<'a> Context<'a> {
             }
             return;
         }
-        if let (Some(r), true) = (self.store.radius.uniform(), selected <= SCAN_IN_PLACE) {
+        if let (Some(r), true) = (self.store.radius.uniform(), selected <= in_place) {
             let (plan, store) = (self.plan, self.store);
             for i in rows.filter(|&i| select(i)) {
                 let id = store.id(plan, c, i);
@@ -263,18 +287,19 @@ impl<'a> Context<'a> {
     /// `rule(row, id, conflicts, states)`, which returns `None` to wait,
     /// `Some(true)` to delete, `Some(false)` to keep, from the conflicts
     /// among the candidates for which `include(state)` holds (every pending
-    /// one among them). Decided candidates get `DECIDED` (and `DELETED`).
-    /// Returns the number of halo exchange rounds.
+    /// one among them), found as `search` says. Decided candidates get
+    /// `DECIDED` (and `DELETED`). Returns the number of halo exchange rounds.
     pub fn decide(
         &self,
         states: &mut [u8],
+        search: Search,
         pending: impl Fn(u8) -> bool + Sync,
         include: impl Fn(u8) -> bool + Sync,
         rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
     ) -> u64 {
         let open = |s: u8| pending(s) && s & state::DECIDED == 0;
         let work = self.owned_cells_where(|i| open(states[i]));
-        self.decide_cells(work, states, pending, include, rule)
+        self.decide_cells(work, states, search, pending, include, rule)
     }
 
     /// [`Self::decide`] where `work` (ascending) are the owned cells that
@@ -283,6 +308,7 @@ impl<'a> Context<'a> {
         &self,
         mut work: Vec<u32>,
         states: &mut [u8],
+        search: Search,
         pending: impl Fn(u8) -> bool + Sync,
         include: impl Fn(u8) -> bool + Sync,
         rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
@@ -310,6 +336,7 @@ impl<'a> Context<'a> {
                             self.visit_cell(
                                 nb,
                                 c as usize,
+                                search,
                                 |i| included[load(shared, i) as usize],
                                 |i| open(load(shared, i)),
                                 |i, id, conflicts| {

@@ -6,7 +6,7 @@
 //! kept, and the neighbours of kept particles are deleted.
 
 use super::neighbourhood::Neighbourhood;
-use super::{state, Context};
+use super::{state, Context, Search};
 use crate::ghost;
 use crate::particles::CellRows;
 use rayon::prelude::*;
@@ -100,6 +100,7 @@ pub fn resume(
                 ctx.visit_cell(
                     nb,
                     c,
+                    Search::Gathered,
                     |j| undecided(snapshot[j]) || fresh(snapshot[j]),
                     |j| fresh(snapshot[j]),
                     |_, _, conflicts| {
