@@ -19,6 +19,9 @@ use crate::particles::{Particles, Radii};
 use crate::plan::Plan;
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+mod four;
+
 /// Initial time step (units: the energy's stiffness is 1 per contact), but
 /// see [`first_step`].
 const DT_START: f64 = 0.1;
@@ -325,40 +328,78 @@ impl Fire {
         let image = forces::MinImage::new(g);
         let half = g.h.map(|h| 0.5 * h);
         let axis = g.order[2];
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::is_x86_feature_detected!("avx2");
         let (moved, outside, listed) = parts
             .into_par_iter()
             .with_min_len(16)
             .map(|(cells, first, p, v, f)| {
                 let cc = plan.coords_of_local(cells.start);
-                // The centre of the row's cells, its coordinate along the
-                // row set per cell (kept in registers: writing one
-                // coordinate and reading the array back stalled the loop).
-                let mut centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
-                let (mut moved, mut outside, mut listed) = (0u64, 0.0f64, 0.0f64);
-                for (k, c) in cells.enumerate() {
-                    centre[axis] = g.lo[axis] + (k as f64 + 0.5) * g.h[axis];
-                    for i in particles.cell(c) {
+                // The centre of the row's cells off the row axis (along it,
+                // each sphere carries its cell's coordinate).
+                let centre = [0, 1, 2].map(|a| g.lo[a] + (cc[a] as f64 + 0.5) * g.h[a]);
+                let mut seen = Seen::default();
+                let rules = Rules {
+                    image: &image,
+                    limited: geo.limited,
+                    half,
+                    reference,
+                    lo: g.lo,
+                };
+                // Moves the consecutive spheres `group` (sphere, centre of
+                // its cell along the row): four at once where the CPU can.
+                let mut advance = |group: &[(usize, f64)]| {
+                    let j = group[0].0 - first;
+                    #[cfg(target_arch = "x86_64")]
+                    if avx2 && group.len() == 4 {
+                        // The group is consecutive in the store.
+                        let i0 = group[0].0;
+                        let four = four::Four {
+                            x: &mut p[j..j + 4],
+                            v: &mut v[j..j + 4],
+                            f: &f[j..j + 4],
+                            r: [i0, i0 + 1, i0 + 2, i0 + 3].map(|i| particles.r(i)),
+                            inv_m: [i0, i0 + 1, i0 + 2, i0 + 3].map(|i| inv_mass.of(i)),
+                            first: i0,
+                            centre,
+                            along: [group[0].1, group[1].1, group[2].1, group[3].1],
+                            axis,
+                        };
+                        // SAFETY: the CPU has AVX2.
+                        if unsafe { mover.advance4(four, &rules, &mut seen) } {
+                            return;
+                        }
+                    }
+                    for &(i, along) in group {
                         let j = i - first;
                         let (r, inv_m) = (particles.r(i), inv_mass.of(i));
                         let before = p[j];
                         let x = mover.advance(before, &mut v[j], &f[j], r, inv_m, particles.id[i]);
                         p[j] = x;
-                        moved += (x != before) as u64;
-                        // From the new centre by value: reading it back
-                        // from the store (three writes, one wider read)
-                        // missed the store forwarding.
-                        let d = image.delta(&centre, &x);
-                        for a in 0..3 {
-                            if geo.limited[a] {
-                                outside = outside.max(d[a].abs() - half[a]);
-                            }
-                        }
-                        if let Some(single) = reference {
-                            listed = listed.max(single.moved2(&image, g.lo, i, &x));
+                        let mut at = centre;
+                        at[axis] = along;
+                        seen.add(&rules, i, x, before, &at);
+                    }
+                };
+                // Four consecutive spheres of the row at a time (across
+                // cells), each with its cell's centre along the row.
+                let mut group = [(0usize, 0.0f64); 4];
+                let mut n = 0;
+                for (k, c) in cells.enumerate() {
+                    let along = g.lo[axis] + (k as f64 + 0.5) * g.h[axis];
+                    for i in particles.cell(c) {
+                        group[n] = (i, along);
+                        n += 1;
+                        if n == 4 {
+                            advance(&group);
+                            n = 0;
                         }
                     }
                 }
-                (moved, outside, listed)
+                if n > 0 {
+                    advance(&group[..n]);
+                }
+                (seen.moved, seen.outside, seen.listed)
             })
             .reduce(
                 || (0, 0.0, 0.0),
@@ -368,6 +409,48 @@ impl Fire {
             moved,
             drift: super::drift_ratio(outside.max(0.0), geo.skin_cap),
             listed: reference.map(|_| listed),
+        }
+    }
+}
+
+/// What the re-bin and list rules need to know of a step (see
+/// [`Seen::add`]).
+struct Rules<'a> {
+    image: &'a forces::MinImage,
+    limited: [bool; 3],
+    half: [f64; 3],
+    reference: Option<&'a forces::Single>,
+    lo: [f64; 3],
+}
+
+/// What a step saw of the spheres it moved: how many moved, the largest
+/// distance outside the box of their cell (along the limited axes), the
+/// largest squared displacement from the lists' single-precision
+/// reference.
+#[derive(Default)]
+struct Seen {
+    moved: u64,
+    outside: f64,
+    listed: f64,
+}
+
+impl Seen {
+    /// Sphere `i`, now at `x`, before at `before`, binned in the cell of
+    /// centre `centre`.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // three arrays indexed by axis
+    fn add(&mut self, rules: &Rules, i: usize, x: [f64; 3], before: [f64; 3], centre: &[f64; 3]) {
+        self.moved += (x != before) as u64;
+        // From the new centre by value: reading it back from the store
+        // (three writes, one wider read) missed the store forwarding.
+        let d = rules.image.delta(centre, &x);
+        for a in 0..3 {
+            if rules.limited[a] {
+                self.outside = self.outside.max(d[a].abs() - rules.half[a]);
+            }
+        }
+        if let Some(single) = rules.reference {
+            self.listed = self.listed.max(single.moved2(rules.image, rules.lo, i, &x));
         }
     }
 }

@@ -204,6 +204,26 @@ impl Single {
         self.x.len() == held + 8
     }
 
+    /// Columns of the given centres (tests of the step's measures; one
+    /// radius, eight far spare entries).
+    #[cfg(test)]
+    pub(crate) fn of_columns(mut x: Vec<f32>, mut y: Vec<f32>, mut z: Vec<f32>) -> Self {
+        for c in [&mut x, &mut y, &mut z] {
+            c.extend([f32::MAX / 4.0; 8]);
+        }
+        Single {
+            x,
+            y,
+            z,
+            r: Vec::new(),
+        }
+    }
+
+    /// The three single-precision columns (x, y, z).
+    pub(crate) fn columns(&self) -> [&[f32]; 3] {
+        [&self.x, &self.y, &self.z]
+    }
+
     /// The squared displacement of held particle `i`, now at `p`, from its
     /// single-precision centre (relative to `origin`), under `image`.
     #[inline(always)]

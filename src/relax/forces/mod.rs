@@ -79,6 +79,12 @@ impl MinImage {
         d
     }
 
+    /// The fold's box lengths (0 on walled axes) and half lengths, for
+    /// the vector step's own fold (the same operations).
+    pub(super) fn wrap_half(&self) -> ([f64; 3], [f64; 3]) {
+        (self.wrap, self.half)
+    }
+
     /// A separation `x` along axis `k` folded to the minimum image.
     #[inline(always)]
     pub(super) fn fold(&self, k: usize, x: f64) -> f64 {
