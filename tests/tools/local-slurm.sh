@@ -83,5 +83,9 @@ wait_for "sacctmgr -n list cluster" slurmdbd
 sacctmgr -n list cluster format=cluster | grep -qw local || sacctmgr -i add cluster local >/dev/null
 pgrep -x slurmctld >/dev/null || slurmctld
 pgrep -x slurmd >/dev/null || slurmd
-for _ in $(seq 1 30); do sinfo -h -o %T 2>/dev/null | grep -q idle && { sinfo; exit 0; }; sleep 1; done
+# Jobs recovered from an earlier run's saved state (a run killed mid-test)
+# would hold the node: cancel them, and allow their end (KillWait) below.
+jobs=$(squeue -h -o %i 2>/dev/null || true)
+[ -z "$jobs" ] || scancel $jobs 2>/dev/null || true
+for _ in $(seq 1 120); do sinfo -h -o %T 2>/dev/null | grep -q idle && { sinfo; exit 0; }; sleep 1; done
 echo "local-slurm: the node did not become idle; see /var/log/slurm/" >&2; exit 1
