@@ -467,9 +467,7 @@ mod tests {
     fn avx2_gathered_tests_equal_the_portable_ones() {
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
+            state = crate::rng::splitmix64(state);
             state
         };
         let step = [1.0 / 65_536.0, 0.75 / 65_536.0, 1.25 / 65_536.0];

@@ -483,10 +483,8 @@ mod tests {
     fn row_scans_find_the_gathered_conflicts() {
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         let mut uniform = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
+            state = crate::rng::splitmix64(state);
+            crate::rng::unit(state)
         };
         // Box, periodic axes, rank, ranks, spheres drawn.
         type Scene = ([f64; 3], [bool; 3], usize, usize, usize);
@@ -543,9 +541,7 @@ mod tests {
     fn avx2_run_scans_equal_the_portable_ones() {
         let mut state = 0x2545_f491_4f6c_dd1du64;
         let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
+            state = crate::rng::splitmix64(state);
             state
         };
         for len in 1..40 {
