@@ -15,7 +15,7 @@
 //! its rank itself, so they need no search: 1.09e6 searches instead of
 //! 1.40e6 for the 1.19e6 candidates of `--box 100,100,100 --radius 1`.
 
-use super::{as_atomic, load, state, Context, Search};
+use super::{as_atomic, load, set_bits, state, Context, Search};
 use crate::particles::CellRows;
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
@@ -53,6 +53,7 @@ pub fn run_from(
     label_bands(ctx, states, bands);
     let alive = |s: u8| s & state::DELETED == 0;
     let owned = ctx.store.owned(ctx.plan);
+    let alone = super::one_thread();
     for b in first_band..bands {
         rounds += ctx.decide(
             states,
@@ -81,7 +82,12 @@ pub fn run_from(
                 // delete them too).
                 for (j, _) in conflicts.iter() {
                     if owned.contains(&j) && load(s, j) & (state::DELETED | state::DECIDED) == 0 {
-                        s[j].fetch_or(state::DECIDED | state::DELETED, Ordering::Relaxed);
+                        set_bits(
+                            &s[j],
+                            state::DECIDED | state::DELETED,
+                            alone,
+                            Ordering::Relaxed,
+                        );
                     }
                 }
                 Some(false)

@@ -23,10 +23,12 @@
 //! a count is at most the candidates of 27 cells), else in 32.
 
 use super::neighbourhood::Neighbourhood;
-use super::{load, state, Context, Search};
+use super::{load, set_bits, state, Context, Search};
 use crate::ghost;
-use crate::measure::volume_fixed;
 use crate::particles::CellRows;
+mod counts;
+
+use counts::{mark, round_end, Count};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
 
@@ -44,38 +46,6 @@ pub struct Round {
     /// or the largest count left when that is lower.
     pub next_threshold: u32,
 }
-
-/// An atomic overlap count.
-trait Count: Sync + Send {
-    fn zero() -> Self;
-    fn get(&self) -> u32;
-    fn decrement(&self);
-    fn add(&self, n: u32);
-}
-
-macro_rules! count_impl {
-    ($atomic:ty, $int:ty) => {
-        impl Count for $atomic {
-            fn zero() -> Self {
-                <$atomic>::new(0)
-            }
-            #[inline]
-            fn get(&self) -> u32 {
-                self.load(Ordering::Relaxed) as u32
-            }
-            #[inline]
-            fn decrement(&self) {
-                self.fetch_sub(1, Ordering::Relaxed);
-            }
-            #[inline]
-            fn add(&self, n: u32) {
-                self.fetch_add(n as $int, Ordering::Relaxed);
-            }
-        }
-    };
-}
-count_impl!(AtomicU16, u16);
-count_impl!(AtomicU32, u32);
 
 /// The candidate is still present.
 #[inline]
@@ -134,6 +104,7 @@ fn run_with<C: Count>(
     mut after_round: impl FnMut(Round, &[u8]) -> crate::Result<()>,
 ) -> crate::Result<()> {
     let plan = ctx.plan;
+    let alone = super::one_thread();
     let owned = ctx.store.owned(plan);
     let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
     let slot = |i: usize| &count[i - owned.start];
@@ -161,10 +132,10 @@ fn run_with<C: Count>(
                             n += 1;
                         } else if j > i {
                             n += 1;
-                            slot(j).add(1);
+                            slot(j).add(1, alone);
                         }
                     }
-                    slot(i).add(n);
+                    slot(i).add(n, alone);
                 },
             )
         });
@@ -221,9 +192,9 @@ fn run_with<C: Count>(
                     for (j, _) in conflicts.iter() {
                         let sj = load(s, j);
                         if owned.contains(&j) && alive(sj) {
-                            slot(j).decrement();
+                            slot(j).decrement(alone);
                             if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
-                                s[j].fetch_or(state::DECIDED, Ordering::Relaxed);
+                                set_bits(&s[j], state::DECIDED, alone, Ordering::Relaxed);
                             }
                         }
                     }
@@ -260,7 +231,7 @@ fn run_with<C: Count>(
                     if delete {
                         for (j, _) in conflicts.iter() {
                             if owned.contains(&j) && alive(load(s, j)) {
-                                slot(j).decrement();
+                                slot(j).decrement(alone);
                             }
                         }
                     }
@@ -287,7 +258,7 @@ fn run_with<C: Count>(
                         |_, _, conflicts| {
                             for (j, _) in conflicts.iter() {
                                 if owned.contains(&j) && alive(snapshot[j]) {
-                                    slot(j).decrement();
+                                    slot(j).decrement(alone);
                                 }
                             }
                         },
@@ -315,82 +286,4 @@ fn run_with<C: Count>(
         m = round.next_threshold;
     }
     Ok(())
-}
-
-/// Marks the owned candidates still present whose count is at least `m`,
-/// in one pass over the owned cells: returns the cells holding one
-/// (ascending, the round's work) and how many were marked.
-fn mark<C: Count>(ctx: &Context, count: &[C], states: &mut [u8], m: u32) -> (Vec<u32>, u64) {
-    let store = ctx.store;
-    let first = store.owned(ctx.plan).start;
-    let shared = super::as_atomic(states);
-    ctx.plan
-        .owned_cells()
-        .into_par_iter()
-        .with_min_len(256)
-        .fold(
-            || (Vec::new(), 0),
-            |(mut cells, mut marked), c| {
-                let before = marked;
-                for i in store.cell(c) {
-                    let s = load(shared, i);
-                    if alive(s) && count[i - first].get() >= m {
-                        shared[i].store(s | state::CANDIDATE, Ordering::Relaxed);
-                        marked += 1;
-                    }
-                }
-                if marked > before {
-                    cells.push(c as u32);
-                }
-                (cells, marked)
-            },
-        )
-        .reduce(
-            || (Vec::new(), 0),
-            |(mut a, m), (b, n)| {
-                a.extend(b);
-                (a, m + n)
-            },
-        )
-}
-
-/// The end of a round over the owned `states` and their `count`s, in one
-/// pass of plain loops over chunks: the round's deletions and their
-/// volume, the remaining pairs (each counted by both of its candidates'
-/// owners) and the largest count left; the round's flags cleared.
-fn round_end<C: Count>(ctx: &Context, count: &[C], states: &mut [u8]) -> (u64, u128, u64, u32) {
-    const CHUNK: usize = 1 << 14;
-    let first = ctx.store.owned(ctx.plan).start;
-    let box_volume = ctx.plan.grid.volume();
-    let uniform = ctx.store.radius.uniform();
-    let (deleted, volume, counted, top) = states
-        .par_chunks_mut(CHUNK)
-        .zip(count.par_chunks(CHUNK))
-        .enumerate()
-        .map(|(part, (states, count))| {
-            let (mut deleted, mut volume, mut counted, mut top) = (0u64, 0u128, 0u64, 0u32);
-            for (k, (s, c)) in states.iter_mut().zip(count).enumerate() {
-                let was_gone = gone(*s);
-                if was_gone && uniform.is_none() {
-                    volume += volume_fixed(ctx.store.r(first + part * CHUNK + k), box_volume);
-                }
-                deleted += was_gone as u64;
-                *s &= !(state::CANDIDATE | state::DECIDED);
-                let n = if alive(*s) { c.get() } else { 0 };
-                counted += n as u64;
-                top = top.max(n);
-            }
-            (deleted, volume, counted, top)
-        })
-        .reduce(
-            || (0, 0, 0, 0),
-            |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3.max(b.3)),
-        );
-    // One radius: every deletion has the same fixed-point volume, so the
-    // sum is their number times it, exactly.
-    let volume = match uniform {
-        Some(r) => deleted as u128 * volume_fixed(r, box_volume),
-        None => volume,
-    };
-    (deleted, volume, counted, top)
 }

@@ -314,6 +314,7 @@ impl<'a> Context<'a> {
         rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
     ) -> u64 {
         let open = |s: u8| pending(s) && s & state::DECIDED == 0;
+        let alone = one_thread();
         // The gather tests every neighbouring row: by table, without a branch.
         let included: [bool; 256] = std::array::from_fn(|s| include(s as u8));
         let mut rounds = 0;
@@ -346,7 +347,7 @@ impl<'a> Context<'a> {
                                         // Release: what the rule wrote before
                                         // deciding (algorithm 2's counts) is
                                         // seen by whoever acquires this state.
-                                        shared[i].fetch_or(bits, Ordering::Release);
+                                        set_bits(&shared[i], bits, alone, Ordering::Release);
                                         n += 1;
                                     }
                                 },
@@ -366,6 +367,27 @@ impl<'a> Context<'a> {
                 return rounds;
             }
         }
+    }
+}
+
+/// True when the sweeps run on one thread (the current rayon pool has one):
+/// then a sweep's writes to states and counts need no lock prefix.
+pub(crate) fn one_thread() -> bool {
+    rayon::current_num_threads() == 1
+}
+
+/// Sets `bits` in `state`: a locked read-modify-write (with `order`) when
+/// other threads may write the same states, a plain load and store when the
+/// sweep is `alone` on its thread (the same value: nothing else writes
+/// meanwhile, and a thread sees its own stores in order). The locked
+/// operations were 7.7 % of perf's samples on a one-thread algorithm 2
+/// run (README, "Plain stores on one thread").
+#[inline]
+pub(crate) fn set_bits(state: &AtomicU8, bits: u8, alone: bool, order: Ordering) {
+    if alone {
+        state.store(state.load(Ordering::Relaxed) | bits, Ordering::Relaxed);
+    } else {
+        state.fetch_or(bits, order);
     }
 }
 

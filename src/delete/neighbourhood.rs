@@ -156,6 +156,25 @@ pub(super) struct Run {
 
 impl Runs {
     pub(super) fn along(plan: &Plan, axis: usize, c: usize) -> Self {
+        // Inside the grid: one run of three cells, no wrap (the usual
+        // case, without the sort below).
+        if c > 0 && c + 1 < plan.grid.n[axis] {
+            let run = Run {
+                first: c - 1,
+                len: 3,
+                offset: [-1, 0, 1],
+                centre: Some(1),
+            };
+            return Runs {
+                runs: [run, Run::default(), Run::default()],
+                len: 1,
+            };
+        }
+        Self::sorted(plan, axis, c)
+    }
+
+    /// [`Runs::along`] from the cells' neighbours sorted by coordinate.
+    fn sorted(plan: &Plan, axis: usize, c: usize) -> Self {
         let (mut cells, len) = axis_neighbours(plan, axis, c);
         cells[..len].sort_by_key(|&(x, _)| x);
         let mut runs = [Run::default(); 3];
@@ -508,5 +527,31 @@ mod tests {
             }
         }
         assert!(pairs > 1000, "the limits must find conflicts: {pairs}");
+    }
+
+    /// The runs inside the grid (built without the sort) are the sorted
+    /// construction's, on walls and periodic axes, long and short.
+    #[test]
+    fn runs_inside_the_grid_are_the_sorted_ones() {
+        use crate::grid::CellGrid;
+        for (len, periodic) in [(20.0, false), (20.0, true), (4.0, true), (6.0, false)] {
+            let grid = CellGrid::new([0.0; 3], [len; 3], [periodic; 3], 2.0);
+            let plan = Plan::new(grid, 0, 1).unwrap();
+            for axis in 0..3 {
+                for c in 0..plan.grid.n[axis] {
+                    let (a, b) = (Runs::along(&plan, axis, c), Runs::sorted(&plan, axis, c));
+                    let view = |r: &Runs| -> Vec<(usize, usize, [i64; 3], Option<usize>)> {
+                        r.iter()
+                            .map(|r| (r.first, r.len, r.offset, r.centre))
+                            .collect()
+                    };
+                    assert_eq!(
+                        view(&a),
+                        view(&b),
+                        "axis {axis}, cell {c}, {len} {periodic}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -47,11 +47,10 @@ fn wide_lognormal_reaches_0_6_where_the_first_draw_falls_short() {
     }
 }
 
-/// Seeds 1-20 of the same scene all reach 0.6 (about 20-40 minutes on two
-/// shared cores: `cargo test --release --test integration seeds_1_to_20
-/// -- --ignored`).
+/// Seeds 1-20 of the same scene all reach 0.6, and exactly 7, 13 and 20
+/// need an extra insertion round (9.1 s for the twenty in a release build
+/// on two cores since relaxation runs on levels of cells).
 #[test]
-#[ignore]
 fn wide_lognormal_reaches_0_6_for_seeds_1_to_20() {
     let dir = tempdir();
     let short: Vec<u64> = (1..=20)
