@@ -57,7 +57,9 @@ pub fn run_from(
     for b in first_band..bands {
         rounds += ctx.decide(
             states,
-            Search::Gathered,
+            // Included rows only leave (deleted), and the rule reads every
+            // conflict's state: the gather may slide.
+            Search::Window,
             |s| alive(s) && band(s) == b,
             // Kept particles of earlier bands, and this band's own.
             |s| alive(s) && (s & state::DECIDED != 0 || band(s) == b),
@@ -126,7 +128,10 @@ fn label_bands(ctx: &Context, states: &mut [u8], bands: u8) {
             for i in ctx.store.cell(c) {
                 let hash = ctx.priority(ctx.store.id(ctx.plan, c, i)).0;
                 let b = hash.checked_shr(64 - bits).unwrap_or(0) as u8;
-                shared[i].fetch_or(b << BAND_SHIFT, Ordering::Relaxed);
+                // Each row is written by its own cell's task only: a
+                // plain store.
+                let s = load(shared, i);
+                shared[i].store(s | b << BAND_SHIFT, Ordering::Relaxed);
             }
         });
 }

@@ -21,6 +21,7 @@ pub mod neighbourhood;
 pub mod priority;
 pub mod row_scan;
 pub mod to_target;
+mod window;
 
 use crate::candidates::Candidates;
 use crate::comm::Comm;
@@ -65,6 +66,12 @@ pub enum Search {
     /// gather. The choice when most rows are included (algorithm 2, whose
     /// rounds search one or two rows of a cell among rows still present).
     InPlace,
+    /// [`Search::Gathered`], the gather slid along a row of cells
+    /// ([`window`]): for sweeps in which `include` only ever turns false
+    /// (a row included once may be left out later, never the reverse) and
+    /// whose rule reads every conflict's state again, since the columns it
+    /// keeps were gathered up to two cells earlier (algorithm 1's bands).
+    Window,
 }
 
 /// What the deletion algorithms look at: the held candidates and the
@@ -159,7 +166,7 @@ impl<'a> Context<'a> {
         let rows = self.store.cell(c);
         // Counted only as far as the choice of search needs.
         let in_place = match search {
-            Search::Gathered => 0,
+            Search::Gathered | Search::Window => 0,
             Search::InPlace => SCAN_IN_PLACE,
         };
         let selected = rows
@@ -190,7 +197,10 @@ impl<'a> Context<'a> {
             }
             return;
         }
-        nb.gather(self.plan, self.store, c, include);
+        match search {
+            Search::Window => nb.gather_window(self.plan, self.store, c, include),
+            _ => nb.gather(self.plan, self.store, c, include),
+        }
         for e in nb.centre() {
             let (i, id) = nb.entry(e);
             if select(i) {

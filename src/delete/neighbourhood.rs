@@ -17,7 +17,7 @@ use crate::plan::Plan;
 pub(super) const UNIT: f64 = (1u64 << OFFSET_BITS) as f64;
 /// Entries tested together (a bit mask each): a fixed-length inner loop
 /// the compiler turns into vector instructions.
-const BLOCK: usize = 8;
+pub(super) const BLOCK: usize = 8;
 /// A padding coordinate beyond any reach.
 const FAR: f64 = 1e30;
 
@@ -33,16 +33,19 @@ pub struct Reach {
 /// The gathered neighbourhood of one cell.
 #[derive(Debug, Default)]
 pub struct Neighbourhood {
-    x: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-    r: Vec<f64>,
-    row: Vec<u32>,
-    id: Vec<u64>,
+    pub(super) x: Vec<f64>,
+    pub(super) y: Vec<f64>,
+    pub(super) z: Vec<f64>,
+    pub(super) r: Vec<f64>,
+    pub(super) row: Vec<u32>,
+    pub(super) id: Vec<u64>,
     /// Gathered entries (the arrays are longer: padding and spare room).
-    len: usize,
+    pub(super) len: usize,
     /// Entries of the centre cell.
-    centre: std::ops::Range<usize>,
+    pub(super) centre: std::ops::Range<usize>,
+    /// What a slid gather holds ([`super::window`]); None after a plain
+    /// gather.
+    pub(super) window: Option<super::window::Window>,
     hits: Vec<u32>,
     /// Scratch of the level search ([`super::levels`]): runs of cells and
     /// hits in level order.
@@ -226,6 +229,7 @@ impl Neighbourhood {
         let per_particle = store.radius.coded();
         let mut n = 0;
         self.centre = 0..0;
+        self.window = None;
         for_each_line(plan, cc, |first_cell, first_key, [oa, ob]| {
             let mut base = [0.0; 3];
             base[a] = oa as f64 * UNIT;
@@ -295,18 +299,33 @@ impl Neighbourhood {
             }
         });
         self.len = n;
-        // Pad to a whole block with entries beyond any reach.
+        self.pad();
+    }
+
+    /// Pads the entries to a whole block with entries beyond any reach.
+    pub(super) fn pad(&mut self) {
+        let n = self.len;
         let padded = n.div_ceil(BLOCK) * BLOCK;
+        self.reserve(padded);
         for v in [&mut self.x, &mut self.y, &mut self.z] {
             v[n..padded].fill(FAR);
         }
-        if per_particle.is_some() {
-            self.r[n..padded].fill(0.0);
+        self.r[n..padded].fill(0.0);
+    }
+
+    /// Drops the first `cut` entries, moving the others to the front.
+    pub(super) fn drop_front(&mut self, cut: usize) {
+        let n = self.len;
+        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.r] {
+            v.copy_within(cut..n, 0);
         }
+        self.row.copy_within(cut..n, 0);
+        self.id.copy_within(cut..n, 0);
+        self.len = n - cut;
     }
 
     /// Room for `n` entries in every array.
-    fn reserve(&mut self, n: usize) {
+    pub(super) fn reserve(&mut self, n: usize) {
         if self.row.len() < n {
             let n = n.max(2 * self.row.len());
             for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.r] {

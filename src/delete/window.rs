@@ -1,0 +1,231 @@
+//! The gather of a cell's neighbourhood slid along the fastest axis: the
+//! neighbourhood of the next cell in a row shares two of its three columns
+//! of cells (a column: the cells at one coordinate along the fastest axis
+//! on the nine lines), so only the new column is gathered and the kept
+//! ones move to the front. Algorithm 1's bands visit nearly every cell in
+//! row order, and the gather was 53 % of perf's samples of its delete
+//! stage on `--box 0.2413 --radius 0.001 --algorithm 1 --threads 1`.
+//!
+//! The entries hold lattice coordinates in a frame fixed for the whole
+//! slide (the first centre's column), exact integers in f64, so each
+//! separation is the same exact integer as in [`Neighbourhood::gather`]'s
+//! frame and the test the same bits. The entries come in another order
+//! (columns, lines, rows), and a kept column's rows were included when it
+//! was gathered, up to two cells earlier: see [`super::Search::Window`].
+
+use super::neighbourhood::{for_each_line, Neighbourhood, UNIT};
+use crate::candidates::Candidates;
+use crate::insert::particle_id;
+use crate::plan::Plan;
+
+/// What the entries of a slid neighbourhood hold.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Window {
+    /// The local cell whose neighbourhood the entries are.
+    cell: usize,
+    /// The frame's origin along the fastest axis (a coordinate).
+    origin: usize,
+    /// Each column's coordinate along the fastest axis, first entry and
+    /// centre line's entries, for the centre's coordinate -1, 0, +1.
+    columns: [(usize, usize, std::ops::Range<usize>); 3],
+    /// The lines held here ([`for_each_line`]'s first cell, key and image
+    /// offsets), the same for every cell of the row.
+    lines: Vec<(usize, u64, [i64; 2])>,
+}
+
+impl Neighbourhood {
+    /// [`Neighbourhood::gather`] of local cell `c`, sliding the previous
+    /// window when `c` follows its cell by one or two in the same row and
+    /// is not at either end of it (where an axis wraps).
+    pub fn gather_window(
+        &mut self,
+        plan: &Plan,
+        store: &Candidates,
+        c: usize,
+        include: impl Fn(usize) -> bool,
+    ) {
+        let d = plan.grid.order[2];
+        let cc = plan.coords_of_local(c);
+        let x = cc[d];
+        if x == 0 || x + 1 >= plan.grid.n[d] {
+            self.window = None;
+            self.gather(plan, store, c, include);
+            return;
+        }
+        let slid = match &self.window {
+            Some(w) if c > w.cell && c - w.cell <= 2 => Some(w.clone()),
+            _ => None,
+        };
+        let mut w = match slid {
+            Some(w) => {
+                // Keep the columns the new centre still needs.
+                let step = c - w.cell;
+                let cut = w.columns[step].1;
+                self.drop_front(cut);
+                let mut kept = w.clone();
+                kept.cell = c;
+                for k in 0..3 - step {
+                    let (col, start, ref centre) = w.columns[k + step];
+                    kept.columns[k] = (col, start - cut, centre.start - cut..centre.end - cut);
+                }
+                for k in 3 - step..3 {
+                    let col = x + k - 1;
+                    kept.columns[k] =
+                        self.append_column(plan, store, &w.lines, col, w.origin, &include);
+                }
+                kept
+            }
+            None => {
+                self.len = 0;
+                let mut lines = Vec::with_capacity(9);
+                for_each_line(plan, cc, |first_cell, first_key, offsets| {
+                    lines.push((first_cell, first_key, offsets));
+                });
+                let mut w = Window {
+                    cell: c,
+                    origin: x,
+                    lines,
+                    ..Window::default()
+                };
+                for k in 0..3 {
+                    w.columns[k] =
+                        self.append_column(plan, store, &w.lines, x + k - 1, x, &include);
+                }
+                w
+            }
+        };
+        w.cell = c;
+        self.centre = w.columns[1].2.clone();
+        self.pad();
+        self.window = Some(w);
+    }
+
+    /// Appends the included rows of the column at coordinate `col` along
+    /// the fastest axis on `lines`, in the frame of `origin`; returns its
+    /// coordinate, first entry and centre line's entries.
+    fn append_column(
+        &mut self,
+        plan: &Plan,
+        store: &Candidates,
+        lines: &[(usize, u64, [i64; 2])],
+        col: usize,
+        origin: usize,
+        include: impl Fn(usize) -> bool,
+    ) -> (usize, usize, std::ops::Range<usize>) {
+        let [a, b, d] = plan.grid.order;
+        let per_particle = store.radius.coded();
+        let first = self.len;
+        let mut centre = first..first;
+        let mut n = self.len;
+        for &(first_cell, first_key, [oa, ob]) in lines {
+            let cell = first_cell + col;
+            let rows = store.cell_start[cell] as usize..store.cell_start[cell + 1] as usize;
+            self.reserve(n + rows.len() + super::neighbourhood::BLOCK);
+            let start = n;
+            for i in rows.clone() {
+                self.row[n] = i as u32;
+                n += include(i) as usize;
+            }
+            let mut at = [0.0; 3];
+            at[a] = oa as f64 * UNIT;
+            at[b] = ob as f64 * UNIT;
+            at[d] = (col as f64 - origin as f64) * UNIT;
+            let base = particle_id(first_key + col as u64, 0).wrapping_sub(rows.start as u64);
+            let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
+            for e in start..n {
+                let i = self.row[e] as usize;
+                let q = i - rows.start;
+                self.x[e] = at[0] + o0[q] as f64;
+                self.y[e] = at[1] + o1[q] as f64;
+                self.z[e] = at[2] + o2[q] as f64;
+                self.id[e] = base.wrapping_add(i as u64);
+                if let Some(v) = per_particle {
+                    self.r[e] = v.get(i);
+                }
+            }
+            if (oa, ob) == (0, 0) {
+                centre = start..n;
+            }
+        }
+        self.len = n;
+        (col, first, centre)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::neighbourhood::Reach;
+    use super::*;
+    use crate::candidates::CandidateRadii;
+    use crate::grid::CellGrid;
+
+    /// A slid gather finds every row's conflicts the plain gather finds
+    /// (as sets: the order is columns first), on walls and periodic axes,
+    /// a rank with halo cells, one radius and coded radii, with cells
+    /// skipped between visits (slides of one and two, and fresh windows).
+    #[test]
+    fn slid_gathers_find_the_plain_gathers_conflicts() {
+        let mut state = 0x3c6e_f372_fe94_f82bu64;
+        let mut uniform = move || {
+            state = crate::rng::splitmix64(state);
+            crate::rng::unit(state)
+        };
+        type Scene = ([f64; 3], [bool; 3], usize, usize, usize, bool);
+        let scenes: [Scene; 4] = [
+            ([14.0, 12.0, 16.0], [false; 3], 0, 1, 1500, false),
+            ([14.0, 12.0, 16.0], [true; 3], 0, 1, 1500, true),
+            ([14.0, 14.0, 14.0], [true, true, false], 1, 3, 1200, false),
+            ([16.0, 16.0, 16.0], [true, false, true], 0, 1, 1500, true),
+        ];
+        for (len, periodic, rank, ranks, count, sizes) in scenes {
+            let grid = CellGrid::new([0.0; 3], len, periodic, 2.0);
+            let plan = Plan::new(grid, rank, ranks).unwrap();
+            let g = &plan.grid;
+            let spheres: Vec<([f64; 3], f64)> = (0..count)
+                .map(|_| {
+                    let r = if sizes { 0.5 + 0.5 * uniform() } else { 1.0 };
+                    ([0, 1, 2].map(|a| uniform() * len[a]), r)
+                })
+                .filter(|s| plan.local_of_coords(g.coords_of(&s.0)).is_some())
+                .collect();
+            let (mut store, _) = Candidates::from_spheres(&plan, &spheres);
+            if !sizes {
+                store.radius = CandidateRadii::Uniform(1.0);
+            }
+            let left_out: Vec<bool> = (0..store.len()).map(|_| uniform() < 0.3).collect();
+            let include = |i: usize| !left_out[i];
+            let reach = Reach {
+                step: g.h.map(|h| h / UNIT),
+                threshold: 0.0,
+            };
+            let (mut plain, mut slid) = (Neighbourhood::default(), Neighbourhood::default());
+            let (mut pairs, mut slides) = (0, 0);
+            let mut c = 0;
+            while c < plan.local_cells() {
+                plain.gather(&plan, &store, c, include);
+                slides += slid
+                    .window
+                    .as_ref()
+                    .is_some_and(|w| c > w.cell && c - w.cell <= 2)
+                    as usize;
+                slid.gather_window(&plan, &store, c, include);
+                let centre: Vec<usize> = plain.centre().map(|e| plain.entry(e).0).collect();
+                let centre_slid: Vec<usize> = slid.centre().map(|e| slid.entry(e).0).collect();
+                assert_eq!(centre, centre_slid, "cell {c}");
+                for (ep, es) in plain.centre().zip(slid.centre()) {
+                    let mut a: Vec<(usize, u64)> =
+                        plain.conflicts(ep, &reach, &store.radius).iter().collect();
+                    let mut b: Vec<(usize, u64)> =
+                        slid.conflicts(es, &reach, &store.radius).iter().collect();
+                    a.sort();
+                    b.sort();
+                    assert_eq!(a, b, "cell {c}");
+                    pairs += a.len();
+                }
+                // Mostly the next cell, sometimes one or three further.
+                c += [1, 1, 1, 2, 4][(uniform() * 5.0) as usize % 5];
+            }
+            assert!(pairs > 0 && slides > 10, "pairs {pairs}, slides {slides}");
+        }
+    }
+}
