@@ -226,8 +226,8 @@ impl Neighbourhood {
         let [a, b, d] = g.order;
         let cc = plan.coords_of_local(c);
         let runs = Runs::along(plan, d, cc[d]);
-        let per_particle = store.radius.coded();
         let mut n = 0;
+        self.len = 0;
         self.centre = 0..0;
         self.window = None;
         for_each_line(plan, cc, |first_cell, first_key, [oa, ob]| {
@@ -238,20 +238,11 @@ impl Neighbourhood {
                 let cells = first_cell + run.first..first_cell + run.first + run.len;
                 let rows =
                     store.cell_start[cells.start] as usize..store.cell_start[cells.end] as usize;
-                self.reserve(n + rows.len() + BLOCK);
-                let start = n;
-                for i in rows.clone() {
-                    self.row[n] = i as u32;
-                    n += include(i) as usize;
-                }
                 // Row boundaries of the run's cells: an entry's cell is
                 // the number of boundaries at or below its row.
                 let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
                 let bounds = [bound(1), bound(2)];
                 let firsts = [rows.start, bounds[0], bounds[1]];
-                // Each cell's image offset and key looked up, not
-                // built per entry; slices of one length each, so the
-                // loop checks one bound per entry, not one per array.
                 let ats: [[f64; 3]; 3] = std::array::from_fn(|k| {
                     let mut at = base;
                     at[d] = run.offset[k] as f64 * UNIT;
@@ -261,34 +252,8 @@ impl Neighbourhood {
                     particle_id(first_key + (run.first + k) as u64, 0)
                         .wrapping_sub(firsts[k] as u64)
                 });
-                let len = rows.len();
-                let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
-                let entries = self.x[start..n]
-                    .iter_mut()
-                    .zip(&mut self.y[start..n])
-                    .zip(&mut self.z[start..n])
-                    .zip(&mut self.id[start..n])
-                    .zip(&self.row[start..n]);
-                for ((((x, y), z), id), &i) in entries {
-                    let i = i as usize;
-                    let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
-                    let q = i - rows.start;
-                    if q >= len {
-                        unreachable!("a gathered row is in its run");
-                    }
-                    let at = &ats[k];
-                    *x = at[0] + o0[q] as f64;
-                    *y = at[1] + o1[q] as f64;
-                    *z = at[2] + o2[q] as f64;
-                    // The cell's key in the high bits, the row's index
-                    // in its cell in the low: `particle_id(key, i - first)`.
-                    *id = ids[k].wrapping_add(i as u64);
-                }
-                if let Some(v) = per_particle {
-                    for e in start..n {
-                        self.r[e] = v.get(self.row[e] as usize);
-                    }
-                }
+                let start = n;
+                n = self.append_rows(store, rows.clone(), bounds, &ats, &ids, &include);
                 if let (0, 0, Some(k)) = (oa, ob, run.centre) {
                     let ends = [bounds[0], bounds[1], rows.end];
                     let entries = &self.row[start..n];
@@ -298,8 +263,63 @@ impl Neighbourhood {
                 }
             }
         });
-        self.len = n;
         self.pad();
+    }
+
+    /// Appends the included rows of `rows` (up to three consecutive
+    /// cells, the later ones starting at `bounds`) after the entries held,
+    /// cell k's entries at image offset `ats[k]` with id base `ids[k]`;
+    /// returns the new entry count. Shared by [`Neighbourhood::gather`]
+    /// and the slid window.
+    pub(super) fn append_rows(
+        &mut self,
+        store: &Candidates,
+        rows: std::ops::Range<usize>,
+        bounds: [usize; 2],
+        ats: &[[f64; 3]; 3],
+        ids: &[u64; 3],
+        include: impl Fn(usize) -> bool,
+    ) -> usize {
+        let start = self.len;
+        self.reserve(start + rows.len() + BLOCK);
+        let mut n = start;
+        for i in rows.clone() {
+            self.row[n] = i as u32;
+            n += include(i) as usize;
+        }
+        // Each cell's image offset and key looked up, not built per
+        // entry; slices of one length each, so the loop checks one bound
+        // per entry, not one per array.
+        let len = rows.len();
+        let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
+        let entries = self.x[start..n]
+            .iter_mut()
+            .zip(&mut self.y[start..n])
+            .zip(&mut self.z[start..n])
+            .zip(&mut self.id[start..n])
+            .zip(&self.row[start..n]);
+        for ((((x, y), z), id), &i) in entries {
+            let i = i as usize;
+            let k = (i >= bounds[0]) as usize + (i >= bounds[1]) as usize;
+            let q = i - rows.start;
+            if q >= len {
+                unreachable!("a gathered row is in its run");
+            }
+            let at = &ats[k];
+            *x = at[0] + o0[q] as f64;
+            *y = at[1] + o1[q] as f64;
+            *z = at[2] + o2[q] as f64;
+            // The cell's key in the high bits, the row's index in its
+            // cell in the low: `particle_id(key, i - first)`.
+            *id = ids[k].wrapping_add(i as u64);
+        }
+        if let Some(v) = store.radius.coded() {
+            for e in start..n {
+                self.r[e] = v.get(self.row[e] as usize);
+            }
+        }
+        self.len = n;
+        n
     }
 
     /// Pads the entries to a whole block with entries beyond any reach.

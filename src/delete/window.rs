@@ -63,7 +63,6 @@ impl Neighbourhood {
                 let cut = w.columns[step].1;
                 self.drop_front(cut);
                 let mut kept = w.clone();
-                kept.cell = c;
                 for k in 0..3 - step {
                     let (col, start, ref centre) = w.columns[k + step];
                     kept.columns[k] = (col, start - cut, centre.start - cut..centre.end - cut);
@@ -113,41 +112,24 @@ impl Neighbourhood {
         include: impl Fn(usize) -> bool,
     ) -> (usize, usize, std::ops::Range<usize>) {
         let [a, b, d] = plan.grid.order;
-        let per_particle = store.radius.coded();
         let first = self.len;
         let mut centre = first..first;
-        let mut n = self.len;
         for &(first_cell, first_key, [oa, ob]) in lines {
             let cell = first_cell + col;
             let rows = store.cell_start[cell] as usize..store.cell_start[cell + 1] as usize;
-            self.reserve(n + rows.len() + super::neighbourhood::BLOCK);
-            let start = n;
-            for i in rows.clone() {
-                self.row[n] = i as u32;
-                n += include(i) as usize;
-            }
             let mut at = [0.0; 3];
             at[a] = oa as f64 * UNIT;
             at[b] = ob as f64 * UNIT;
             at[d] = (col as f64 - origin as f64) * UNIT;
             let base = particle_id(first_key + col as u64, 0).wrapping_sub(rows.start as u64);
-            let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
-            for e in start..n {
-                let i = self.row[e] as usize;
-                let q = i - rows.start;
-                self.x[e] = at[0] + o0[q] as f64;
-                self.y[e] = at[1] + o1[q] as f64;
-                self.z[e] = at[2] + o2[q] as f64;
-                self.id[e] = base.wrapping_add(i as u64);
-                if let Some(v) = per_particle {
-                    self.r[e] = v.get(i);
-                }
-            }
+            // One cell: every row before both bounds.
+            let bounds = [rows.end; 2];
+            let start = self.len;
+            let n = self.append_rows(store, rows, bounds, &[at; 3], &[base; 3], &include);
             if (oa, ob) == (0, 0) {
                 centre = start..n;
             }
         }
-        self.len = n;
         (col, first, centre)
     }
 }
