@@ -291,7 +291,11 @@ impl Neighbourhood {
         // entry; slices of one length each, so the loop checks one bound
         // per entry, not one per array.
         let len = rows.len();
-        let [o0, o1, o2] = [0, 1, 2].map(|axis| &store.offset[axis][rows.clone()]);
+        // Three slicings, not an array's map: that one was a call of 52
+        // instructions per cell (callgrind).
+        let o0 = &store.offset[0][rows.clone()];
+        let o1 = &store.offset[1][rows.clone()];
+        let o2 = &store.offset[2][rows.clone()];
         let entries = self.x[start..n]
             .iter_mut()
             .zip(&mut self.y[start..n])
@@ -344,17 +348,25 @@ impl Neighbourhood {
         self.len = n - cut;
     }
 
-    /// Room for `n` entries in every array.
+    /// Room for `n` entries in every array. The check is inlined (it runs
+    /// for every cell a gather appends), the growth is not.
+    #[inline]
     pub(super) fn reserve(&mut self, n: usize) {
         if self.row.len() < n {
-            let n = n.max(2 * self.row.len());
-            for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.r] {
-                v.resize(n, FAR);
-            }
-            self.row.resize(n, 0);
-            self.id.resize(n, 0);
-            self.hits.resize(n, 0);
+            self.grow(n);
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn grow(&mut self, n: usize) {
+        let n = n.max(2 * self.row.len());
+        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.r] {
+            v.resize(n, FAR);
+        }
+        self.row.resize(n, 0);
+        self.id.resize(n, 0);
+        self.hits.resize(n, 0);
     }
 
     /// Entries of the centre cell, in row order.

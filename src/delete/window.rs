@@ -29,8 +29,10 @@ pub(super) struct Window {
     /// centre line's entries, for the centre's coordinate -1, 0, +1.
     columns: [(usize, usize, std::ops::Range<usize>); 3],
     /// The lines held here ([`for_each_line`]'s first cell, key and image
-    /// offsets), the same for every cell of the row.
-    lines: Vec<(usize, u64, [i64; 2])>,
+    /// offsets), the same for every cell of the row: the first `line_count`
+    /// of nine (fewer at a wall). An array, so a slide allocates nothing.
+    lines: [(usize, u64, [i64; 2]); 9],
+    line_count: usize,
 }
 
 impl Neighbourhood {
@@ -52,43 +54,39 @@ impl Neighbourhood {
             self.gather(plan, store, c, include);
             return;
         }
-        let slid = match &self.window {
-            Some(w) if c > w.cell && c - w.cell <= 2 => Some(w.clone()),
-            _ => None,
-        };
+        let slid = self.window.take().filter(|w| c > w.cell && c - w.cell <= 2);
         let mut w = match slid {
-            Some(w) => {
+            Some(mut w) => {
                 // Keep the columns the new centre still needs.
                 let step = c - w.cell;
                 let cut = w.columns[step].1;
                 self.drop_front(cut);
-                let mut kept = w.clone();
                 for k in 0..3 - step {
-                    let (col, start, ref centre) = w.columns[k + step];
-                    kept.columns[k] = (col, start - cut, centre.start - cut..centre.end - cut);
+                    let (col, start, centre) = w.columns[k + step].clone();
+                    w.columns[k] = (col, start - cut, centre.start - cut..centre.end - cut);
                 }
+                let lines = &w.lines[..w.line_count];
                 for k in 3 - step..3 {
-                    let col = x + k - 1;
-                    kept.columns[k] =
-                        self.append_column(plan, store, &w.lines, col, w.origin, &include);
+                    let column =
+                        self.append_column(plan, store, lines, x + k - 1, w.origin, &include);
+                    w.columns[k] = column;
                 }
-                kept
+                w
             }
             None => {
                 self.len = 0;
-                let mut lines = Vec::with_capacity(9);
-                for_each_line(plan, cc, |first_cell, first_key, offsets| {
-                    lines.push((first_cell, first_key, offsets));
-                });
                 let mut w = Window {
                     cell: c,
                     origin: x,
-                    lines,
                     ..Window::default()
                 };
+                for_each_line(plan, cc, |first_cell, first_key, offsets| {
+                    w.lines[w.line_count] = (first_cell, first_key, offsets);
+                    w.line_count += 1;
+                });
                 for k in 0..3 {
-                    w.columns[k] =
-                        self.append_column(plan, store, &w.lines, x + k - 1, x, &include);
+                    let lines = &w.lines[..w.line_count];
+                    w.columns[k] = self.append_column(plan, store, lines, x + k - 1, x, &include);
                 }
                 w
             }
@@ -122,9 +120,9 @@ impl Neighbourhood {
             at[b] = ob as f64 * UNIT;
             at[d] = (col as f64 - origin as f64) * UNIT;
             let base = particle_id(first_key + col as u64, 0).wrapping_sub(rows.start as u64);
+            let start = self.len;
             // One cell: every row before both bounds.
             let bounds = [rows.end; 2];
-            let start = self.len;
             let n = self.append_rows(store, rows, bounds, &[at; 3], &[base; 3], &include);
             if (oa, ob) == (0, 0) {
                 centre = start..n;
