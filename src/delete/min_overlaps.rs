@@ -117,12 +117,17 @@ fn run_with<C: Count>(
         let snapshot: &[u8] = states;
         let half = ctx.level_search().is_none();
         let ghost = |i: usize| !owned.contains(&i);
+        // The half's rows only leave as the cells go by, and nothing is
+        // deleted meanwhile, so the gather may slide along a row
+        // ([`Search::Window`]): the rows of the cell before, which a kept
+        // column still holds, are earlier than every searched row and are
+        // not counted (`j > i`).
         ctx.for_each_cell(plan.owned_cells(), |nb, c| {
             let first = ctx.store.cell_start[c] as usize;
             ctx.visit_cell(
                 nb,
                 c,
-                Search::InPlace,
+                Search::Window,
                 |i| alive(snapshot[i]) && (!half || i >= first || ghost(i)),
                 |i| alive(snapshot[i]),
                 |i, _, conflicts| {

@@ -70,7 +70,8 @@ pub enum Search {
     /// ([`window`]): for sweeps in which `include` only ever turns false
     /// (a row included once may be left out later, never the reverse) and
     /// whose rule reads every conflict's state again, since the columns it
-    /// keeps were gathered up to two cells earlier (algorithm 1's bands).
+    /// keeps were gathered up to two cells earlier (algorithm 1's bands),
+    /// or whose rule counts only the later rows (algorithm 2's first count).
     Window,
 }
 
