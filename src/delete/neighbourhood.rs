@@ -243,6 +243,8 @@ impl Neighbourhood {
                 let bound = |k: usize| store.cell_start[cells.start + k.min(run.len)] as usize;
                 let bounds = [bound(1), bound(2)];
                 let firsts = [rows.start, bounds[0], bounds[1]];
+                // Each cell's image offset and key looked up once, not
+                // built per entry.
                 let ats: [[f64; 3]; 3] = std::array::from_fn(|k| {
                     let mut at = base;
                     at[d] = run.offset[k] as f64 * UNIT;
@@ -287,12 +289,10 @@ impl Neighbourhood {
             self.row[n] = i as u32;
             n += include(i) as usize;
         }
-        // Each cell's image offset and key looked up, not built per
-        // entry; slices of one length each, so the loop checks one bound
-        // per entry, not one per array.
+        // Slices of one length each, so the loop checks one bound per
+        // entry, not one per array; three slicings, not an array's map,
+        // which stayed a call of 52 instructions per cell (callgrind).
         let len = rows.len();
-        // Three slicings, not an array's map: that one was a call of 52
-        // instructions per cell (callgrind).
         let o0 = &store.offset[0][rows.clone()];
         let o1 = &store.offset[1][rows.clone()];
         let o2 = &store.offset[2][rows.clone()];
