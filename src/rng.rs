@@ -13,6 +13,17 @@ pub fn unit(h: u64) -> f64 {
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
+/// A test's stream of hashes: [`splitmix64`] applied again and again
+/// from `seed` (each value the next one's input).
+#[cfg(test)]
+pub fn test_stream(seed: u64) -> impl FnMut() -> u64 {
+    let mut state = seed;
+    move || {
+        state = splitmix64(state);
+        state
+    }
+}
+
 /// The splitmix64 finaliser: a bijective mix of 64 bits.
 #[inline]
 pub fn splitmix64(mut z: u64) -> u64 {

@@ -535,11 +535,7 @@ mod tests {
     /// padding, lengths around a block, limits met exactly by a pair.
     #[test]
     fn avx2_gathered_tests_equal_the_portable_ones() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
-            state = crate::rng::splitmix64(state);
-            state
-        };
+        let mut next = crate::rng::test_stream(0x9e37_79b9_7f4a_7c15u64);
         let step = [1.0 / 65_536.0, 0.75 / 65_536.0, 1.25 / 65_536.0];
         let mut pairs = 0;
         for len in 1usize..60 {

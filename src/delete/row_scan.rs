@@ -481,11 +481,8 @@ mod tests {
     /// than a block, rows left out, overlaps tolerated.
     #[test]
     fn row_scans_find_the_gathered_conflicts() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = move || {
-            state = crate::rng::splitmix64(state);
-            crate::rng::unit(state)
-        };
+        let mut next = crate::rng::test_stream(0x9e37_79b9_7f4a_7c15u64);
+        let mut uniform = move || crate::rng::unit(next());
         // Box, periodic axes, rank, ranks, spheres drawn.
         type Scene = ([f64; 3], [bool; 3], usize, usize, usize);
         let scenes: [Scene; 5] = [
@@ -539,11 +536,7 @@ mod tests {
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[test]
     fn avx2_run_scans_equal_the_portable_ones() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            state = crate::rng::splitmix64(state);
-            state
-        };
+        let mut next = crate::rng::test_stream(0x2545_f491_4f6c_dd1du64);
         for len in 1..40 {
             for _ in 0..200 {
                 let o: [Vec<u16>; 3] =

@@ -19,7 +19,7 @@ use crate::insert::particle_id;
 use crate::plan::Plan;
 
 /// What the entries of a slid neighbourhood hold.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub(super) struct Window {
     /// The local cell whose neighbourhood the entries are.
     cell: usize,
@@ -145,11 +145,8 @@ mod tests {
     /// skipped between visits (slides of one and two, and fresh windows).
     #[test]
     fn slid_gathers_find_the_plain_gathers_conflicts() {
-        let mut state = 0x3c6e_f372_fe94_f82bu64;
-        let mut uniform = move || {
-            state = crate::rng::splitmix64(state);
-            crate::rng::unit(state)
-        };
+        let mut next = crate::rng::test_stream(0x3c6e_f372_fe94_f82bu64);
+        let mut uniform = move || crate::rng::unit(next());
         type Scene = ([f64; 3], [bool; 3], usize, usize, usize, bool);
         let scenes: [Scene; 4] = [
             ([14.0, 12.0, 16.0], [false; 3], 0, 1, 1500, false),

@@ -229,11 +229,7 @@ mod tests {
     /// a word, marks at either end of a word, other bits set.
     #[test]
     fn marked_cells_are_the_cells_with_a_mark() {
-        let mut seed = 0x5851_f42d_4c95_7f2du64;
-        let mut next = move || {
-            seed = crate::rng::splitmix64(seed);
-            seed
-        };
+        let mut next = crate::rng::test_stream(0x5851_f42d_4c95_7f2du64);
         for _ in 0..200 {
             let cells = 1 + (next() % 60) as usize;
             let mut cell_start = vec![0u32];
