@@ -193,18 +193,11 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
     let table = RadiusCode::of(params.sizes);
     let pc = grid.plane_cells();
     let slots = plan.slots.len();
-    let draw = |c: usize, emit: &mut dyn FnMut(insert::Draw)| {
-        let at = plan.coords_of_local(c);
-        insert::draw_cell(grid, params, table.as_ref(), lambda, at, emit)
-    };
+    let code = table.as_ref();
     let counts: Vec<u32> = (0..slots * pc)
         .into_par_iter()
         .with_min_len(256)
-        .map(|c| {
-            let mut n = 0u32;
-            draw(c, &mut |_| n += 1);
-            n
-        })
+        .map(|c| insert::count_cell(grid, params, code, lambda, plan.coords_of_local(c)) as u32)
         .collect();
     let mut cell_start = Vec::with_capacity(counts.len() + 1);
     let mut total = 0u64;
@@ -256,7 +249,8 @@ pub fn insert(plan: &Plan, params: &InsertParams) -> Result<Candidates> {
         .for_each(|(s, (((x, y), z), r))| {
             let mut w = 0;
             for c in s * pc..(s + 1) * pc {
-                draw(c, &mut |d| {
+                let at = plan.coords_of_local(c);
+                insert::draw_cell(grid, params, code, lambda, at, |d| {
                     x[w] = d.offset[0];
                     y[w] = d.offset[1];
                     z[w] = d.offset[2];

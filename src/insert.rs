@@ -161,6 +161,39 @@ pub fn draw_cell(
     draw_cell_in_round(grid, params, code, lambda, c, 0, 0, emit);
 }
 
+/// How many candidates [`draw_cell`] keeps in global cell `c`. Where no
+/// sphere of the cell can reach a wall (the cell is at least one cell away
+/// from every wall, and a cell's edge is at least a largest diameter), none
+/// is dropped, so the count is the Poisson deviate alone, read from the
+/// start of the same stream without drawing the candidates (the radius
+/// tilt only draws radii again, never fewer candidates); elsewhere they are
+/// drawn.
+pub fn count_cell(
+    grid: &CellGrid,
+    params: &InsertParams,
+    code: Option<&RadiusCode>,
+    lambda: f64,
+    c: [usize; 3],
+) -> u64 {
+    if away_from_walls(grid, params.sizes, c) {
+        let mut stream = CellStream::new(params.seed, salt::insert_round(0), grid.index(c));
+        return stream.poisson(lambda).min(MAX_PER_CELL);
+    }
+    let mut n = 0;
+    draw_cell(grid, params, code, lambda, c, |_| n += 1);
+    n
+}
+
+/// True when no sphere of `sizes` centred in cell `c` can reach a wall: the
+/// cell is at least one cell away from every wall and a cell's edge is at
+/// least a largest diameter (then [`fits_walls`] holds with a margin of
+/// half an edge, far beyond rounding).
+#[inline]
+fn away_from_walls(grid: &CellGrid, sizes: &SizeDistribution, c: [usize; 3]) -> bool {
+    let reach = 2.0 * sizes.r_max();
+    (0..3).all(|a| grid.periodic[a] || (c[a] >= 1 && c[a] + 2 <= grid.n[a] && grid.h[a] >= reach))
+}
+
 /// [`draw_cell`] for insertion round `round` of a cell that holds `first`
 /// particles from the earlier rounds: the stream is the cell's for the
 /// round (`salt::insert_round`), and the kept draws are numbered from
@@ -184,6 +217,7 @@ fn draw_cell_in_round(
     let lo = grid.cell_lo(c);
     let mut kept = first;
     let tilt = WallTilt::of(grid, params.sizes);
+    let inside = away_from_walls(grid, params.sizes, c);
     for _ in 0..count {
         let drawn = loop {
             let r = params.sizes.sample(&mut stream);
@@ -206,7 +240,7 @@ fn draw_cell_in_round(
             (bits >> 16) as u16,
         ];
         let centre = [0, 1, 2].map(|a| coordinate(lo[a], grid.h[a], offset[a]));
-        if fits_walls(grid, &centre, r) {
+        if inside || fits_walls(grid, &centre, r) {
             emit(Draw {
                 k: kept,
                 r,
@@ -354,6 +388,47 @@ mod tests {
             CellGrid::new([1.0, -2.0, 0.0], [12.0, 8.0, 6.0], [periodic; 3], 2.0),
             sizes,
         )
+    }
+
+    /// The count read from the Poisson deviate alone is the count of kept
+    /// draws, in every cell, and every kept draw fits the walls (the cells
+    /// away from them skip the test): one radius and a distribution (the
+    /// wall tilt drawing radii again), walls on some axes, a grid whose
+    /// cells exceed a diameter.
+    #[test]
+    fn counts_without_drawing_are_the_kept_draws() {
+        let mono = SizeDistribution::Mono(0.9);
+        let poly = SizeDistribution::parse("uniform:0.3,1", None).unwrap();
+        let grids = [
+            CellGrid::new([1.0, -2.0, 0.0], [12.0, 8.0, 6.0], [false; 3], 2.0),
+            CellGrid::new([0.0; 3], [9.0, 7.5, 10.0], [true, false, false], 2.0),
+            CellGrid::new([0.0; 3], [9.0, 7.5, 10.0], [false, true, true], 2.5),
+        ];
+        let mut dropped = 0;
+        for grid in &grids {
+            for sizes in [&mono, &poly] {
+                let params = InsertParams {
+                    seed: 5,
+                    sizes,
+                    insertion_fraction: 3.0,
+                };
+                let code = RadiusCode::of(sizes);
+                let lambda = params.mean_per_cell(grid);
+                for k in 0..grid.cells() {
+                    let c = grid.coords(k);
+                    let mut kept = 0;
+                    draw_cell(grid, &params, code.as_ref(), lambda, c, |d| {
+                        assert!(fits_walls(grid, &d.centre, d.r));
+                        kept += 1;
+                    });
+                    assert_eq!(count_cell(grid, &params, code.as_ref(), lambda, c), kept);
+                    let mut stream = CellStream::new(5, salt::insert_round(0), k);
+                    dropped += stream.poisson(lambda) - kept;
+                }
+            }
+        }
+        // The walls dropped some draws, so the counts were not all free.
+        assert!(dropped > 0);
     }
 
     #[test]
