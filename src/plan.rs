@@ -151,19 +151,37 @@ impl Plan {
     /// included, each once, skipping cells not held here.
     pub fn neighbour_cells(&self, c: usize) -> NeighbourCells {
         let g = &self.grid;
+        let [a, b, d] = g.order;
         let cc = self.coords_of_local(c);
-        let (nx, lx) = g.axis_neighbours(0, cc[0]);
-        let (ny, ly) = g.axis_neighbours(1, cc[1]);
-        let (nz, lz) = g.axis_neighbours(2, cc[2]);
+        // A local index is the sum of one term per axis, (slot, row,
+        // column) times their strides: each axis's three terms found once
+        // (the slab axis's planes looked up three times, not 27).
+        let stride = |axis: usize| -> usize {
+            if axis == a {
+                g.n[b] * g.n[d]
+            } else if axis == b {
+                g.n[d]
+            } else {
+                1
+            }
+        };
+        let terms = |axis: usize| -> ([Option<usize>; 3], usize) {
+            let (near, len) = g.axis_neighbours(axis, cc[axis]);
+            let at = |x: usize| if axis == a { self.slot_of(x) } else { Some(x) };
+            (near.map(|x| at(x).map(|s| s * stride(axis))), len)
+        };
+        let (tx, lx) = terms(0);
+        let (ty, ly) = terms(1);
+        let (tz, lz) = terms(2);
         let mut out = NeighbourCells {
             cells: [0; 27],
             len: 0,
         };
-        for &x in &nx[..lx] {
-            for &y in &ny[..ly] {
-                for &z in &nz[..lz] {
-                    if let Some(l) = self.local_of_coords([x, y, z]) {
-                        out.cells[out.len] = l as u32;
+        for &x in &tx[..lx] {
+            for &y in &ty[..ly] {
+                for &z in &tz[..lz] {
+                    if let (Some(x), Some(y), Some(z)) = (x, y, z) {
+                        out.cells[out.len] = (x + y + z) as u32;
                         out.len += 1;
                     }
                 }
