@@ -226,7 +226,6 @@ impl Neighbourhood {
         let [a, b, d] = g.order;
         let cc = plan.coords_of_local(c);
         let runs = Runs::along(plan, d, cc[d]);
-        let mut n = 0;
         self.len = 0;
         self.centre = 0..0;
         self.window = None;
@@ -254,8 +253,8 @@ impl Neighbourhood {
                     particle_id(first_key + (run.first + k) as u64, 0)
                         .wrapping_sub(firsts[k] as u64)
                 });
-                let start = n;
-                n = self.append_rows(store, rows.clone(), bounds, &ats, &ids, &include);
+                let start = self.len;
+                let n = self.append_rows(store, rows.clone(), bounds, &ats, &ids, &include);
                 if let (0, 0, Some(k)) = (oa, ob, run.centre) {
                     let ends = [bounds[0], bounds[1], rows.end];
                     let entries = &self.row[start..n];
