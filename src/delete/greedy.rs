@@ -104,17 +104,20 @@ pub fn run_from(
 /// The bits of a state that are not the band's label.
 pub const STATE_BITS: u8 = (1u8 << BAND_SHIFT) - 1;
 
-/// The number of bands: a power of two near the square root of the mean
-/// candidates per cell, where a gather's kept spheres and its band's
-/// candidates cost about the same (measured best: 4 bands at insertion
-/// fraction 5, 8 at 20). It changes the work, never the result, but it is
-/// the same on every rank since the band bits travel with the halo states.
+/// The number of bands: the power of two at or below the square root of
+/// the mean candidates per cell, where a gather's kept spheres and its
+/// band's candidates cost about the same: 2 at insertion fraction 5, 4 at
+/// 20. Each band sweeps the store again, so once the store outgrows the
+/// caches fewer bands did better: 9 % less deletion with 2 than with 4 at
+/// 1.7e8 candidates on one process, no difference at 1.2e6 (the README).
+/// It changes the work, never the result, but it is the same on every
+/// rank since the band bits travel with the halo states.
 pub fn band_count(ctx: &Context) -> u8 {
     let owned = ctx.store.owned(ctx.plan).len() as u64;
     let candidates = ctx.comm.sum_u64(owned) as f64;
     let cells = ctx.plan.grid.cells() as f64;
-    let root = (candidates / cells).sqrt().round() as u64;
-    root.clamp(1, MAX_BANDS).next_power_of_two() as u8
+    let root = ((candidates / cells).sqrt().round() as u64).clamp(1, MAX_BANDS);
+    (1u64 << root.ilog2()) as u8
 }
 
 /// Writes every held candidate's band (of `bands`) into its state.

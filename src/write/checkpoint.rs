@@ -28,7 +28,7 @@
 //!
 //! ```text
 //! /diagnostics/<stage>    the trace so far, as in a packing file
-//! root attributes         format = "packgen checkpoint 2", packgen_version, scene (TOML),
+//! root attributes         format = "packgen checkpoint 3", packgen_version, scene (TOML),
 //!                         stage_seconds (f64 per stage), state_<name> (u64 each)
 //! ```
 //!
@@ -61,8 +61,10 @@ use crate::comm::Comm;
 use crate::error::{Error, Result};
 use crate::trace::RunTrace;
 
-/// The `format` attribute of a checkpoint.
-pub const CHECKPOINT_FORMAT: &str = "packgen checkpoint 2";
+/// The `format` attribute of a checkpoint. 3: algorithm 1's bands halved
+/// (`delete::greedy::band_count`), so a band index of a checkpoint of
+/// format 2 would name other candidates.
+pub const CHECKPOINT_FORMAT: &str = "packgen checkpoint 3";
 
 /// One rank's rows of a checkpoint, in the order of their cells.
 #[derive(Debug, Clone, Copy)]

@@ -49,12 +49,12 @@ type Case = (
 );
 
 const CASES: [Case; 6] = [
-    ("algorithm 1", MONO, &["--algorithm", "1"], 2),
+    ("algorithm 1", MONO, &["--algorithm", "1"], 1),
     (
         "algorithm 1 with refill",
         MONO,
         &["--algorithm", "1", "--refill", "20"],
-        3,
+        1,
     ),
     ("algorithm 2", MONO, &["--algorithm", "2"], 40),
     ("algorithm 1, levels", LOGNORMAL, &["--algorithm", "1"], 1),
