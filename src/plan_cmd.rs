@@ -30,11 +30,13 @@ use crate::scene::{Algorithm, Scene};
 // lower: at scale the candidates no longer fit in the caches.
 
 /// Insertion, ns per candidate: 2.09 s for 1.68e7 candidates, 0.84 s for
-/// 7.16e6.
-pub const INSERT_NS_PER_CANDIDATE: f64 = 120.0;
+/// 7.16e6 (2026-12-18); since the counts need no draws (2026-12-24) 0.47 s
+/// for 1.68e7, 4.5 s for 1.68e8, and 45.8 s for the 8.39e8 of each of 2
+/// ranks at 1.68e9 (55 ns).
+pub const INSERT_NS_PER_CANDIDATE: f64 = 55.0;
 /// Algorithm 1, ns per candidate: 7.36 s for 1.68e7 candidates (box
 /// 0.2413, `1be45ca`); 386.1 s for the 8.39e8 of each of 2 ranks at 1.68e9
-/// (460 ns).
+/// (460 ns); 361.9 s with half the bands (`83d11f8`, 431 ns).
 pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
 /// Algorithm 2, ns per candidate: 61.5 s for 1.68e7 candidates (box
 /// 0.2413, `1be45ca`); 349.3 s for the 8.55e7 the fullest of 2 ranks held
