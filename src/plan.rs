@@ -156,19 +156,13 @@ impl Plan {
         // A local index is the sum of one term per axis, (slot, row,
         // column) times their strides: each axis's three terms found once
         // (the slab axis's planes looked up three times, not 27).
-        let stride = |axis: usize| -> usize {
-            if axis == a {
-                g.n[b] * g.n[d]
-            } else if axis == b {
-                g.n[d]
-            } else {
-                1
-            }
-        };
+        let mut stride = [1; 3];
+        stride[a] = g.n[b] * g.n[d];
+        stride[b] = g.n[d];
         let terms = |axis: usize| -> ([Option<usize>; 3], usize) {
             let (near, len) = g.axis_neighbours(axis, cc[axis]);
             let at = |x: usize| if axis == a { self.slot_of(x) } else { Some(x) };
-            (near.map(|x| at(x).map(|s| s * stride(axis))), len)
+            (near.map(|x| at(x).map(|s| s * stride[axis])), len)
         };
         let (tx, lx) = terms(0);
         let (ty, ly) = terms(1);

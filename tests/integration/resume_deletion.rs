@@ -236,9 +236,11 @@ fn a_deletion_checkpoint_of_another_scene_or_damaged_is_refused() {
     let relax = ["--box", "16,12,12", "--target-fraction", "0.5"];
     let out = run(d, plain(&relax, &["-o", "r.h5", "--resume"]));
     refused(d, &out, 2, &["r.h5.ckpt", "checkpoint"], "relaxation scene");
-    // A state byte out of range, and candidates per plane of another scene.
+    // A state byte out of range, candidates per plane of another scene, and
+    // the format of before algorithm 1's bands were halved (its band index
+    // would name other candidates).
     type Damage = (&'static str, fn(&hdf5::File), &'static str);
-    let damage: [Damage; 2] = [
+    let damage: [Damage; 3] = [
         (
             "a state byte out of range",
             |f| {
@@ -259,6 +261,20 @@ fn a_deletion_checkpoint_of_another_scene_or_damaged_is_refused() {
                 ds.write_raw(&c).unwrap();
             },
             "per cell plane",
+        ),
+        (
+            "a checkpoint of format 2",
+            |f| {
+                f.delete_attr("format").unwrap();
+                let v: hdf5::types::VarLenUnicode = "packgen checkpoint 2".parse().unwrap();
+                f.new_attr::<hdf5::types::VarLenUnicode>()
+                    .shape(())
+                    .create("format")
+                    .unwrap()
+                    .write_scalar(&v)
+                    .unwrap();
+            },
+            "expected \"packgen checkpoint 3\"",
         ),
     ];
     for (what, change, message) in damage {
