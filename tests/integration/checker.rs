@@ -208,7 +208,7 @@ fn checker_rejects_broken_files_for_the_right_reason() {
     let wrong_count = d.join("count.h5");
     write(&wrong_count, &apart(), [0; 3], 1.0);
     {
-        let f = hdf5::File::open_rw(&wrong_count).unwrap();
+        let f = open_h5(&wrong_count, true);
         f.attr("n_particles").unwrap().write_scalar(&5u64).unwrap();
     }
     rejected_file(&wrong_count, "n_particles", "n_particles");
@@ -246,4 +246,31 @@ fn checker_figures_do_not_depend_on_its_chunk() {
         let near: u64 = field(&v.report, "near_pairs").parse().unwrap();
         assert!(near > 100, "a dense packing has near pairs: {}", v.report);
     }
+}
+
+#[test]
+fn a_lock_a_child_inherited_does_not_block_the_tests_own_opens() {
+    // The CI failure of 2026-12-25 made on purpose: a file this process
+    // wrote is still open (HDF5 does not open with close-on-exec) when a
+    // child is spawned, so the child holds the file's lock after this
+    // process has closed it. A locking open then fails; `open_h5` does not.
+    let dir = tempdir();
+    let path = dir.path().join("held.h5");
+    let mut child = {
+        let _file = hdf5::File::create(&path).unwrap();
+        std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .expect("sleep runs")
+    };
+    let locking = hdf5::File::open_rw(&path).map(drop);
+    let unlocked = std::panic::catch_unwind(|| drop(open_h5(&path, true)));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let err = locking.expect_err("the child's inherited lock blocks a locking open");
+    assert!(err.to_string().contains("lock"), "{err}");
+    assert!(
+        unlocked.is_ok(),
+        "open_h5 is not blocked by the child's lock"
+    );
 }

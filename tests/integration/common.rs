@@ -14,6 +14,22 @@ use std::process::{Command, Output};
 /// EAGAIN. A user's packgen process spawns nothing, so only tests see it.
 pub const NO_LOCKING: (&str, &str) = ("HDF5_USE_FILE_LOCKING", "FALSE");
 
+/// Opens an HDF5 file in this test process, read-only or for writing,
+/// without HDF5's file locks: a descriptor this process opened earlier on
+/// the same file may live on, locked, in another test thread's child (see
+/// [`NO_LOCKING`]), and a locking open then fails with EAGAIN.
+pub fn open_h5(path: impl AsRef<Path>, write: bool) -> hdf5::File {
+    let path = path.as_ref();
+    let mut builder = hdf5::File::with_options();
+    builder.with_fapl(|p| p.file_locking(false));
+    let file = if write {
+        builder.open_rw(path)
+    } else {
+        builder.open(path)
+    };
+    file.unwrap_or_else(|e| panic!("opening {}: {e}", path.display()))
+}
+
 /// The wide lognormal relaxation of issue 13 (`lognormal:0.05,0.6`,
 /// periodic box, target 0.6, radius ratio about 1:120) with `seed` in a
 /// cube of `edge` (`"3,3,3"`, the issue's): it runs on levels of cells.

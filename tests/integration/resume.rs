@@ -74,7 +74,7 @@ pub(crate) fn resume_cmd(mpirun: Option<&Path>, n: usize, ckpt: &str, extra: &[&
 
 /// The iteration a checkpoint was taken at and that of the re-bin before it.
 fn checkpoint_iterations(path: &Path) -> (u64, u64) {
-    let f = hdf5::File::open(path).unwrap();
+    let f = open_h5(path, false);
     let value = |name: &str| f.attr(name).unwrap().read_scalar::<u64>().unwrap();
     (value("state_iteration"), value("state_last_rebin"))
 }
@@ -254,7 +254,7 @@ fn a_checkpoint_resumes_on_another_number_of_ranks() {
 
 /// The bits of a checkpoint's particle columns and plane and cell counts.
 fn checkpoint_columns(path: &Path) -> Vec<Vec<u64>> {
-    let f = hdf5::File::open(path).unwrap();
+    let f = open_h5(path, false);
     let mut out = Vec::new();
     for name in ["position", "radius"] {
         if let Ok(ds) = f.dataset(&format!("particles/{name}")) {
@@ -440,7 +440,7 @@ fn a_damaged_or_missing_checkpoint_is_refused_in_one_line() {
     for (what, change, message) in recount {
         std::fs::write(d.join("r.h5.ckpt"), &good).unwrap();
         {
-            let f = hdf5::File::open_rw(d.join("r.h5.ckpt")).unwrap();
+            let f = open_h5(d.join("r.h5.ckpt"), true);
             let ds = f.dataset("particles/cell_count").unwrap();
             let mut counts = ds.read_raw::<u32>().unwrap();
             let planes = f.dataset("particles/plane_count").unwrap().shape()[0];
@@ -580,7 +580,7 @@ fn a_checkpoint_of_another_version_is_refused() {
     let d = dir.path();
     checkpoint_of_growth(d);
     {
-        let f = hdf5::File::open_rw(d.join("r.h5.ckpt")).unwrap();
+        let f = open_h5(d.join("r.h5.ckpt"), true);
         f.delete_attr("packgen_version").unwrap();
         let v: hdf5::types::VarLenUnicode = "0.0.0-other".parse().unwrap();
         f.new_attr::<hdf5::types::VarLenUnicode>()

@@ -144,14 +144,14 @@ fn a_deletion_killed_with_sigkill_resumes_to_the_same_bits() {
 
 /// The rounds done when the checkpoint at `path` was written.
 fn rounds_of(path: &Path) -> u64 {
-    let f = hdf5::File::open(path).unwrap();
+    let f = open_h5(path, false);
     let value = f.attr("state_deletion_rounds").unwrap();
     value.read_scalar::<u64>().unwrap()
 }
 
 /// The checkpoint's candidate states and candidates per plane.
 fn checkpoint_columns(path: &Path) -> (Vec<u8>, Vec<u64>) {
-    let f = hdf5::File::open(path).unwrap();
+    let f = open_h5(path, false);
     let state = f.dataset("candidates/state").unwrap().read_raw().unwrap();
     let planes = f.dataset("candidates/plane_count").unwrap();
     (state, planes.read_raw().unwrap())
@@ -279,7 +279,7 @@ fn a_deletion_checkpoint_of_another_scene_or_damaged_is_refused() {
     ];
     for (what, change, message) in damage {
         std::fs::write(d.join("r.h5.ckpt"), &good).unwrap();
-        change(&hdf5::File::open_rw(d.join("r.h5.ckpt")).unwrap());
+        change(&open_h5(d.join("r.h5.ckpt"), true));
         let out = run(d, resume_cmd(None, 1, "r.h5.ckpt", &["-o", "r.h5"]));
         let names = ["r.h5.ckpt", "not a usable packgen checkpoint", message];
         refused(d, &out, 2, &names, what);
