@@ -134,7 +134,14 @@ impl PairLaw {
     /// four candidates at a time in AVX2 (the same operations on each, so
     /// the same bits), and the force summed candidate by candidate in
     /// order.
-    #[target_feature(enable = "avx2")]
+    ///
+    /// # Safety
+    /// The CPU has AVX2. The function has no `target_feature` of its own so
+    /// that it can be `inline(always)` into the AVX2 force kernel: called
+    /// once per sphere, its arguments and results went through the stack,
+    /// and the loads of the centre and the force stalled on store
+    /// forwarding (README, "The pair sum inlined").
+    #[inline(always)]
     pub(in crate::relax::forces) unsafe fn sum_avx2<const MONO: bool, const FOLD: bool>(
         &self,
         exact: Exact,
@@ -178,8 +185,8 @@ impl PairLaw {
         let (fixed_v, magic_v) = (_mm256_set1_pd(fixed), _mm256_set1_pd(MAGIC));
         let mut acc_v = [_mm256_setzero_si256(); 3];
         let mut terms = 0u64; // lanes added (each with `MAGIC`'s bits)
-                              // One radius: the force in order, lane by lane.
-        let mut ordered = [0.0f64; 3];
+                              // One radius: the force (x, y, z, 0) in order, lane by lane.
+        let mut ordered_v = zero_v;
         // The other figures stay in vectors (sizes: the force's fixed-point
         // units, an exact sum; a minimum, a maximum, a count and an any),
         // the same values whatever the lane order.
@@ -189,25 +196,15 @@ impl PairLaw {
         let mut zero = false;
         for group in hits.chunks(4) {
             let m = group.len();
-            let (cols, rj) = if m == 4 {
-                // SAFETY: the CPU has AVX2 (this function's own feature);
-                // the centres are indexed with bounds checks.
-                Self::four_centres::<MONO>(exact, group, self.scale)
-            } else {
-                let (mut xs, mut ys, mut zs, mut rs) =
-                    ([pi[0]; 4], [pi[1]; 4], [pi[2]; 4], [ri; 4]);
-                for (l, &q) in group.iter().enumerate() {
-                    let pq = exact.pos[q as usize];
-                    xs[l] = pq[0];
-                    ys[l] = pq[1];
-                    zs[l] = pq[2];
-                    if !MONO {
-                        rs[l] = exact.r[q as usize] * self.scale;
-                    }
-                }
-                let cols = [xs, ys, zs].map(|c| _mm256_loadu_pd(c.as_ptr()));
-                (cols, _mm256_loadu_pd(rs.as_ptr()))
-            };
+            // A partial group repeats its last candidate in the empty
+            // lanes: the same four loads as a full group, no branch per
+            // lane, and `VALID` masks those lanes to exact zeros below.
+            let last = group[m - 1];
+            let at = |l: usize| if l < m { group[l] } else { last };
+            let padded = [at(0), at(1), at(2), at(3)];
+            // SAFETY: the CPU has AVX2 (the caller's promise); the centres
+            // are indexed with bounds checks.
+            let (cols, rj) = Self::four_centres::<MONO>(exact, &padded, self.scale);
             let mut d = [zero_v; 3];
             for k in 0..3 {
                 let mut dk = _mm256_sub_pd(p[k], cols[k]);
@@ -251,17 +248,18 @@ impl PairLaw {
             let s = _mm256_and_pd(inside, s);
             // A lane beyond the contact or the group adds an exact zero.
             if MONO {
-                let f = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
-                let mut out = [[0.0f64; 4]; 3];
-                for k in 0..3 {
-                    _mm256_storeu_pd(out[k].as_mut_ptr(), f[k]);
-                }
-                let [fx, fy, fz] = out;
-                for ((x, y), z) in fx.iter().zip(&fy).zip(&fz) {
-                    ordered[0] += x;
-                    ordered[1] += y;
-                    ordered[2] += z;
-                }
+                // Lane l's term as (x, y, z, 0), added to the force in
+                // lane order: each axis adds the same terms in the same
+                // order as one scalar sum per axis, in one register.
+                let [fx, fy, fz] = [0, 1, 2].map(|k| _mm256_mul_pd(s, d[k]));
+                let xy02 = _mm256_unpacklo_pd(fx, fy); // x0 y0 x2 y2
+                let xy13 = _mm256_unpackhi_pd(fx, fy); // x1 y1 x3 y3
+                let z02 = _mm256_unpacklo_pd(fz, zero_v); // z0 0 z2 0
+                let z13 = _mm256_unpackhi_pd(fz, zero_v); // z1 0 z3 0
+                ordered_v = _mm256_add_pd(ordered_v, _mm256_permute2f128_pd::<0x20>(xy02, z02));
+                ordered_v = _mm256_add_pd(ordered_v, _mm256_permute2f128_pd::<0x20>(xy13, z13));
+                ordered_v = _mm256_add_pd(ordered_v, _mm256_permute2f128_pd::<0x31>(xy02, z02));
+                ordered_v = _mm256_add_pd(ordered_v, _mm256_permute2f128_pd::<0x31>(xy13, z13));
             } else {
                 // Each lane's fixed-point units (an exact zero: `MAGIC`'s
                 // bits).
@@ -292,7 +290,8 @@ impl PairLaw {
             t
         };
         let acc = if MONO {
-            ordered
+            let t = lanes(ordered_v);
+            [t[0], t[1], t[2]]
         } else {
             acc_v.map(|v| {
                 let mut t = [0u64; 4];
