@@ -298,3 +298,41 @@ fn unconverged_relaxation_fails_without_a_file() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("largest overlap"));
     assert!(!dir.path().join("u.h5").exists());
 }
+
+/// Relaxation's trace (`/diagnostics/relax`) has a row every
+/// `relax::ROW_EVERY` (100) iterations and one at the end, whatever the
+/// number of spheres: a 10^8 run's trace stays as small as a 10^3 one's.
+#[test]
+fn relaxation_trace_rows_follow_the_iterations_not_the_spheres() {
+    let dir = tempdir();
+    for edge in ["12,12,12", "30,30,30"] {
+        let args = [
+            "--box",
+            edge,
+            "--periodic",
+            "xyz",
+            "--target-fraction",
+            "0.6",
+            "-o",
+            "t.h5",
+            "--force",
+        ];
+        let out = ok(dir.path(), &args);
+        let text = String::from_utf8_lossy(&out.stderr).into_owned();
+        let last: u64 = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("relax: iteration "))
+            .filter_map(|l| l.split(':').next()?.parse().ok())
+            .next_back()
+            .unwrap_or_else(|| panic!("{edge}: no progress line in\n{text}"));
+        let file = read(&dir.path().join("t.h5"));
+        let rows = file
+            .diagnostics
+            .iter()
+            .find(|d| d.0 == "relax")
+            .map_or(0, |d| d.1.len() as u64);
+        let expected = last / 100 + 1 + u64::from(last % 100 != 0);
+        assert!(last > 100, "{edge}: a relaxation of {last} iterations");
+        assert_eq!(rows, expected, "{edge}: {last} iterations, {rows} rows");
+    }
+}

@@ -184,8 +184,9 @@ impl PairLaw {
         };
         let (fixed_v, magic_v) = (_mm256_set1_pd(fixed), _mm256_set1_pd(MAGIC));
         let mut acc_v = [_mm256_setzero_si256(); 3];
-        let mut terms = 0u64; // lanes added (each with `MAGIC`'s bits)
-                              // One radius: the force (x, y, z, 0) in order, lane by lane.
+        // Sizes: the lanes added (each with `MAGIC`'s bits). One radius:
+        // the force as (x, y, z, 0), its terms added in order.
+        let mut terms = 0u64;
         let mut ordered_v = zero_v;
         // The other figures stay in vectors (sizes: the force's fixed-point
         // units, an exact sum; a minimum, a maximum, a count and an any),
