@@ -16,15 +16,25 @@ const TEST: &str = "the SLURM job script test";
 /// True when the local SLURM answers with an idle node and its accounting
 /// (`sacct`) answers.
 fn slurm_ready() -> bool {
-    let idle = Command::new("sinfo")
+    // Up, idle or running another test's job: a node busy with the other
+    // test's job is ready too. (Reading "not idle" as "not started" ran
+    // `local-slurm.sh`, which cancels the jobs it finds, and killed the
+    // requeue test's restarted job when the tests started apart.)
+    let up = Command::new("sinfo")
         .args(["-h", "-o", "%T"])
         .output()
-        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("idle"));
+        .is_ok_and(|o| {
+            let state = String::from_utf8_lossy(&o.stdout).to_string();
+            o.status.success()
+                && ["idle", "mix", "alloc", "comp"]
+                    .iter()
+                    .any(|s| state.contains(s))
+        });
     let accounting = Command::new("sacct")
         .args(["-n", "-X"])
         .output()
         .is_ok_and(|o| o.status.success());
-    idle && accounting
+    up && accounting
 }
 
 /// SLURM with accounting, started from the tree's script when it is
