@@ -30,6 +30,19 @@ pub fn open_h5(path: impl AsRef<Path>, write: bool) -> hdf5::File {
     file.unwrap_or_else(|e| panic!("opening {}: {e}", path.display()))
 }
 
+/// Replaces the text attribute `name` of `file` with `value` (a file made
+/// to look like another version or format).
+pub fn replace_text_attr(file: &hdf5::File, name: &str, value: &str) {
+    file.delete_attr(name).unwrap();
+    let v: hdf5::types::VarLenUnicode = value.parse().unwrap();
+    file.new_attr::<hdf5::types::VarLenUnicode>()
+        .shape(())
+        .create(name)
+        .unwrap()
+        .write_scalar(&v)
+        .unwrap();
+}
+
 /// The wide lognormal relaxation of issue 13 (`lognormal:0.05,0.6`,
 /// periodic box, target 0.6, radius ratio about 1:120) with `seed` in a
 /// cube of `edge` (`"3,3,3"`, the issue's): it runs on levels of cells.

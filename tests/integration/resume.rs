@@ -581,14 +581,7 @@ fn a_checkpoint_of_another_version_is_refused() {
     checkpoint_of_growth(d);
     {
         let f = open_h5(d.join("r.h5.ckpt"), true);
-        f.delete_attr("packgen_version").unwrap();
-        let v: hdf5::types::VarLenUnicode = "0.0.0-other".parse().unwrap();
-        f.new_attr::<hdf5::types::VarLenUnicode>()
-            .shape(())
-            .create("packgen_version")
-            .unwrap()
-            .write_scalar(&v)
-            .unwrap();
+        replace_text_attr(&f, "packgen_version", "0.0.0-other");
     }
     let out = run(d, plain(GROWTH, &["-o", "r.h5", "--resume"]));
     refused(

@@ -264,16 +264,7 @@ fn a_deletion_checkpoint_of_another_scene_or_damaged_is_refused() {
         ),
         (
             "a checkpoint of format 2",
-            |f| {
-                f.delete_attr("format").unwrap();
-                let v: hdf5::types::VarLenUnicode = "packgen checkpoint 2".parse().unwrap();
-                f.new_attr::<hdf5::types::VarLenUnicode>()
-                    .shape(())
-                    .create("format")
-                    .unwrap()
-                    .write_scalar(&v)
-                    .unwrap();
-            },
+            |f| replace_text_attr(f, "format", "packgen checkpoint 2"),
             "expected \"packgen checkpoint 3\"",
         ),
     ];
