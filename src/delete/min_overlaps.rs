@@ -26,7 +26,7 @@ use super::neighbourhood::Neighbourhood;
 use super::{load, set_bits, state, Context, Search};
 use crate::ghost;
 use crate::particles::CellRows;
-mod counts;
+pub(super) mod counts;
 
 use counts::{mark, round_end, Count};
 use rayon::prelude::*;
@@ -106,45 +106,9 @@ fn run_with<C: Count>(
     let plan = ctx.plan;
     let alone = super::one_thread();
     let owned = ctx.store.owned(plan);
-    let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
+    let snapshot: &[u8] = states;
+    let count: Vec<C> = counts::count_conflicts(ctx, |i| alive(snapshot[i]));
     let slot = |i: usize| &count[i - owned.start];
-    {
-        // On the single grid each pair is counted once, from its lower row,
-        // for both its candidates: a cell's search sees only its own and
-        // later cells' rows (and every ghost: a ghost is never searched
-        // from), which halves the work of this pass. The level search keeps
-        // the whole neighbourhood.
-        let snapshot: &[u8] = states;
-        let half = ctx.level_search().is_none();
-        let ghost = |i: usize| !owned.contains(&i);
-        // The half's rows only leave as the cells go by, and nothing is
-        // deleted meanwhile, so the gather may slide along a row
-        // ([`Search::Window`]): the rows of the cell before, which a kept
-        // column still holds, are earlier than every searched row and are
-        // not counted (`j > i`).
-        ctx.for_each_cell(plan.owned_cells(), |nb, c| {
-            let first = ctx.store.cell_start[c] as usize;
-            ctx.visit_cell(
-                nb,
-                c,
-                Search::Window,
-                |i| alive(snapshot[i]) && (!half || i >= first || ghost(i)),
-                |i| alive(snapshot[i]),
-                |i, _, conflicts| {
-                    let mut n = 0;
-                    for (j, _) in conflicts.iter() {
-                        if !half || ghost(j) {
-                            n += 1;
-                        } else if j > i {
-                            n += 1;
-                            slot(j).add(1, alone);
-                        }
-                    }
-                    slot(i).add(n, alone);
-                },
-            )
-        });
-    }
     let top_count = |states: &[u8]| {
         let local = owned
             .clone()

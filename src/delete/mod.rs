@@ -222,22 +222,25 @@ impl<'a> Context<'a> {
         cells: std::ops::Range<usize>,
         f: impl Fn(&mut Neighbourhood, usize) + Sync,
     ) {
+        let least = cells_per_task(cells.len());
         cells
             .into_par_iter()
-            .with_min_len(64)
+            .with_min_len(least)
             .for_each_init(Neighbourhood::default, |nb, c| f(nb, c));
     }
 
-    /// `f(row, id, conflicts)` for each of `rows` (ascending), in parallel,
-    /// the conflicts looked for among the rows for which `include` holds
-    /// (which it does for each of `rows`); consecutive rows of one cell
-    /// share one gather.
-    pub fn map_rows<T: Send>(
+    /// For each of `rows` (ascending), in parallel, whether `stop(row, id,
+    /// conflict's row, conflict's id)` holds for some conflict among the
+    /// rows for which `include` holds (which it does for each of `rows`).
+    /// Consecutive rows of one cell share one gather, slid along a row
+    /// ([`Search::Window`]: `include` must not change during the call),
+    /// and a search ends at the first block of entries where `stop` holds.
+    pub fn any_conflict(
         &self,
         rows: &[u32],
         include: impl Fn(usize) -> bool + Sync,
-        f: impl Fn(usize, u64, Conflicts) -> T + Sync,
-    ) -> Vec<T> {
+        stop: impl Fn(usize, u64, usize, u64) -> bool + Sync,
+    ) -> Vec<bool> {
         let store = self.store;
         rows.par_chunks(1024)
             .map_init(Neighbourhood::default, |nb, part| {
@@ -246,26 +249,26 @@ impl<'a> Context<'a> {
                 let mut cursor = 0..0;
                 for &i in part {
                     let i = i as usize;
-                    if let Some(search) = &self.levels {
-                        if cell == usize::MAX || !store.cell(cell).contains(&i) {
-                            cell = store.cell_of(i);
-                        }
-                        let id = levels::id_of(self.plan, store, cell, i);
-                        let conflicts = search.conflicts(nb, self, cell, i, &include);
-                        out.push(f(i, id, conflicts));
-                        continue;
-                    }
                     if cell == usize::MAX || !store.cell(cell).contains(&i) {
                         cell = store.cell_of(i);
-                        nb.gather(self.plan, store, cell, &include);
-                        cursor = nb.centre();
+                        if self.levels.is_none() {
+                            nb.gather_window(self.plan, store, cell, &include);
+                            cursor = nb.centre();
+                        }
+                    }
+                    if let Some(search) = &self.levels {
+                        let id = levels::id_of(self.plan, store, cell, i);
+                        let conflicts = search.conflicts(nb, self, cell, i, &include);
+                        out.push(conflicts.iter().any(|(j, idj)| stop(i, id, j, idj)));
+                        continue;
                     }
                     // The centre's entries are in row order, and so are `rows`.
                     let e = cursor
                         .find(|&e| nb.entry(e).0 == i)
-                        .expect("every mapped row is included");
+                        .expect("every searched row is included");
                     let (_, id) = nb.entry(e);
-                    out.push(f(i, id, nb.conflicts(e, &self.reach, &store.radius)));
+                    let (reach, radius) = (&self.reach, &store.radius);
+                    out.push(nb.any_conflict(e, reach, radius, |j, idj| stop(i, id, j, idj)));
                 }
                 out
             })
@@ -379,6 +382,13 @@ impl<'a> Context<'a> {
             }
         }
     }
+}
+
+/// The fewest consecutive cells of `cells` one parallel task takes: 64
+/// (a slid gather restarts at each task), fewer where that would leave
+/// threads idle (a grid of wide size classes may have only 64 cells).
+pub(crate) fn cells_per_task(cells: usize) -> usize {
+    (cells / (8 * rayon::current_num_threads())).clamp(1, 64)
 }
 
 /// True when the sweeps run on one thread (the current rayon pool has one):
@@ -580,5 +590,34 @@ mod tests {
             assert_eq!(last_pairs, 0, "{psd}");
             assert!(alive.iter().filter(|&&a| a).count() > 10);
         }
+        // Priority, in brute-force rounds: every undecided sphere whose
+        // (degree, priority) is below each undecided neighbour's is kept,
+        // and its undecided neighbours go.
+        let (mut undecided, mut alive) = (vec![true; n], vec![true; n]);
+        while undecided.iter().any(|&u| u) {
+            let degree: Vec<usize> = (0..n)
+                .map(|i| conflicts[i].iter().filter(|&&j| undecided[j]).count())
+                .collect();
+            let key = |i: usize| (degree[i], rng::priority(9, p.id[i]));
+            let chosen: Vec<usize> = (0..n)
+                .filter(|&i| {
+                    undecided[i]
+                        && conflicts[i]
+                            .iter()
+                            .all(|&j| !undecided[j] || key(j) > key(i))
+                })
+                .collect();
+            for &i in &chosen {
+                undecided[i] = false;
+                for &j in &conflicts[i] {
+                    if undecided[j] {
+                        (undecided[j], alive[j]) = (false, false);
+                    }
+                }
+            }
+        }
+        let mut states = vec![0u8; n];
+        priority::run(&ctx, &mut states, |_, _, _, _| Ok(())).unwrap();
+        assert_eq!(alive, kept(&states), "{psd}, priority");
     }
 }

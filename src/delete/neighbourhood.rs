@@ -382,28 +382,61 @@ impl Neighbourhood {
     /// The candidates that overlap entry `e` by more than the threshold.
     #[inline]
     pub fn conflicts(&mut self, e: usize, reach: &Reach, radius: &CandidateRadii) -> Conflicts<'_> {
-        let n = match radius {
-            CandidateRadii::Uniform(r) => {
-                let lim = (2.0 - reach.threshold) * r;
-                self.scan_uniform(e, reach.step, lim * lim)
-            }
-            CandidateRadii::Coded { .. } => {
-                let t = reach.threshold;
-                let ri = self.r[e];
-                let r = std::mem::take(&mut self.r);
-                let n = self.scan(e, reach.step, |j, _| {
-                    let rj = r[j];
-                    let lim = ri + rj - t * ri.min(rj);
-                    lim * lim
-                });
-                self.r = r;
-                n
-            }
-        };
+        let mut hits = std::mem::take(&mut self.hits);
+        let mut n = 0;
+        self.scan_reach(e, reach, radius, |j| {
+            hits[n] = j as u32;
+            n += 1;
+            false
+        });
+        self.hits = hits;
         Conflicts {
             row: &self.row,
             id: &self.id,
             hits: &self.hits[..n],
+        }
+    }
+
+    /// True when `stop(row, id)` holds for some candidate that overlaps
+    /// entry `e` by more than the threshold: the entries are tested block
+    /// by block, and none after the first block where it holds.
+    #[inline]
+    pub fn any_conflict(
+        &self,
+        e: usize,
+        reach: &Reach,
+        radius: &CandidateRadii,
+        mut stop: impl FnMut(usize, u64) -> bool,
+    ) -> bool {
+        self.scan_reach(e, reach, radius, |j| stop(self.row[j] as usize, self.id[j]))
+    }
+
+    /// Calls `hit(entry)` for the entries that overlap entry `e` by more
+    /// than the threshold, in entry order, until it returns true; returns
+    /// whether it did.
+    #[inline(always)]
+    fn scan_reach(
+        &self,
+        e: usize,
+        reach: &Reach,
+        radius: &CandidateRadii,
+        hit: impl FnMut(usize) -> bool,
+    ) -> bool {
+        match radius {
+            CandidateRadii::Uniform(r) => {
+                let lim = (2.0 - reach.threshold) * r;
+                self.scan_uniform(e, reach.step, lim * lim, hit)
+            }
+            CandidateRadii::Coded { .. } => {
+                let t = reach.threshold;
+                let (ri, r) = (self.r[e], &self.r);
+                let limit2 = |j: usize, _| {
+                    let rj = r[j];
+                    let lim = ri + rj - t * ri.min(rj);
+                    lim * lim
+                };
+                self.scan(e, reach.step, limit2, hit)
+            }
         }
     }
 
@@ -419,12 +452,18 @@ impl Neighbourhood {
         (&mut self.level_runs, &mut self.level_hits)
     }
 
-    /// Writes the entries within `limit2(j, e)` (squared distance) of entry
-    /// `e` to `hits` and returns how many there are. Blocks of `BLOCK`
-    /// entries are tested without branches into a bit mask; only the hits
-    /// are then written out.
+    /// Calls `hit(j)` for each entry `j` within `limit2(j, e)` (squared
+    /// distance) of entry `e`, in order, until it returns true; returns
+    /// whether it did. Blocks of `BLOCK` entries are tested without
+    /// branches into a bit mask; only the hits are then visited.
     #[inline(always)]
-    fn scan(&mut self, e: usize, step: [f64; 3], limit2: impl Fn(usize, usize) -> f64) -> usize {
+    fn scan(
+        &self,
+        e: usize,
+        step: [f64; 3],
+        limit2: impl Fn(usize, usize) -> f64,
+        hit: impl FnMut(usize) -> bool,
+    ) -> bool {
         let (xi, yi, zi) = (self.x[e], self.y[e], self.z[e]);
         let (x, y, z) = (&self.x, &self.y, &self.z);
         let mask = |base: usize| {
@@ -441,7 +480,7 @@ impl Neighbourhood {
             }
             mask
         };
-        write_hits(&mut self.hits, self.len, e, mask)
+        visit_hits(self.len, e, mask, hit)
     }
 
     /// [`Self::scan`] with one limit for every entry, eight entries at a
@@ -450,7 +489,13 @@ impl Neighbourhood {
     /// scalars; algorithm 2's first count took 12 % less time with these).
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[inline(always)]
-    fn scan_uniform(&mut self, e: usize, step: [f64; 3], lim2: f64) -> usize {
+    fn scan_uniform(
+        &self,
+        e: usize,
+        step: [f64; 3],
+        lim2: f64,
+        hit: impl FnMut(usize) -> bool,
+    ) -> bool {
         let (x, y, z) = (&self.x, &self.y, &self.z);
         let centre = [x[e], y[e], z[e]];
         let end = self.len.div_ceil(BLOCK) * BLOCK;
@@ -460,22 +505,33 @@ impl Neighbourhood {
         let mask = |base: usize| unsafe {
             avx2::within([x, y, z].map(|a| a.as_ptr().add(base)), centre, step, lim2)
         };
-        write_hits(&mut self.hits, self.len, e, mask)
+        visit_hits(self.len, e, mask, hit)
     }
 
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     #[inline(always)]
-    fn scan_uniform(&mut self, e: usize, step: [f64; 3], lim2: f64) -> usize {
-        self.scan(e, step, |_, _| lim2)
+    fn scan_uniform(
+        &self,
+        e: usize,
+        step: [f64; 3],
+        lim2: f64,
+        hit: impl FnMut(usize) -> bool,
+    ) -> bool {
+        self.scan(e, step, |_, _| lim2, hit)
     }
 }
 
-/// Writes the entries of the first `n` (padded to blocks) whose bit is set
-/// in `mask(block start)`, but `e`, to `hits`; returns how many.
+/// Calls `hit(j)` for the entries `j` of the first `n` (padded to blocks)
+/// whose bit is set in `mask(block start)`, but `e`, in order, until it
+/// returns true; returns whether it did.
 #[inline(always)]
-fn write_hits(hits: &mut [u32], n: usize, e: usize, mask: impl Fn(usize) -> u32) -> usize {
+fn visit_hits(
+    n: usize,
+    e: usize,
+    mask: impl Fn(usize) -> u32,
+    mut hit: impl FnMut(usize) -> bool,
+) -> bool {
     let padded = n.div_ceil(BLOCK) * BLOCK;
-    let mut count = 0;
     for base in (0..padded).step_by(BLOCK) {
         let mut mask = mask(base);
         if (base..base + BLOCK).contains(&e) {
@@ -483,13 +539,13 @@ fn write_hits(hits: &mut [u32], n: usize, e: usize, mask: impl Fn(usize) -> u32)
         }
         while mask != 0 {
             let k = mask.trailing_zeros() as usize;
-            hits[count] = (base + k) as u32;
-            count += 1;
+            if hit(base + k) {
+                return true;
+            }
             mask &= mask - 1;
         }
     }
-    debug_assert!(count <= n);
-    count
+    false
 }
 
 /// The gathered kernel's test in AVX2.
@@ -551,7 +607,6 @@ mod tests {
             nb.y = (0..padded).map(&mut coordinate).collect();
             nb.z = (0..padded).map(&mut coordinate).collect();
             nb.len = len;
-            nb.hits = vec![0; padded];
             for e in 0..len {
                 let lim2 = if next() % 3 == 0 {
                     // Exactly the squared distance of a pair: not a conflict.
@@ -565,11 +620,22 @@ mod tests {
                 } else {
                     (next() % 4096) as f64 / 1024.0
                 };
-                let n = nb.scan(e, step, |_, _| lim2);
-                let portable = nb.hits[..n].to_vec();
-                let m = nb.scan_uniform(e, step, lim2);
-                assert_eq!(portable, nb.hits[..m], "len {len}, entry {e}");
-                pairs += n;
+                let listed = |uniform: bool| {
+                    let mut hits = Vec::new();
+                    let hit = |j| {
+                        hits.push(j);
+                        false
+                    };
+                    if uniform {
+                        nb.scan_uniform(e, step, lim2, hit);
+                    } else {
+                        nb.scan(e, step, |_, _| lim2, hit);
+                    }
+                    hits
+                };
+                let portable = listed(false);
+                assert_eq!(portable, listed(true), "len {len}, entry {e}");
+                pairs += portable.len();
             }
         }
         assert!(pairs > 1000, "the limits must find conflicts: {pairs}");

@@ -5,11 +5,13 @@
 //! (degree, priority) is smaller than that of every undecided neighbour is
 //! kept, and the neighbours of kept particles are deleted.
 
+use super::min_overlaps::counts::count_conflicts;
 use super::neighbourhood::Neighbourhood;
 use super::{state, Context, Search};
 use crate::ghost;
 use crate::particles::CellRows;
 use rayon::prelude::*;
+use std::sync::atomic::AtomicU32;
 
 fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
@@ -46,40 +48,31 @@ pub fn resume(
     let n = ctx.store.len();
     let mut degree = vec![0u32; n];
     let mut work = ctx.owned_where(|i| undecided(states[i]));
+    let owned = ctx.store.owned(ctx.plan);
     let mut round = done;
     loop {
         round += 1;
+        // Each pair of undecided neighbours counted once for both (the
+        // half search of algorithm 2's first count): cheaper than lowering
+        // the degrees from each deleted particle's own search.
         let snapshot: &[u8] = states;
-        let degrees: Vec<u32> = ctx.map_rows(
-            &work,
-            |j| undecided(snapshot[j]),
-            |_, _, conflicts| {
-                conflicts
-                    .iter()
-                    .filter(|&(j, _)| undecided(snapshot[j]))
-                    .count() as u32
-            },
-        );
-        for (&i, d) in work.iter().zip(degrees) {
-            degree[i as usize] = d;
+        let counted: Vec<AtomicU32> = count_conflicts(ctx, |i| undecided(snapshot[i]));
+        for (d, c) in degree[owned.clone()].iter_mut().zip(counted) {
+            *d = c.into_inner();
         }
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, &mut degree);
-        let snapshot: &[u8] = states;
         let degree_now: &[u32] = &degree;
-        let least: Vec<bool> = ctx.map_rows(
+        // Not least once one undecided neighbour is not greater: the search stops
+        // there (most particles meet one within their first few conflicts).
+        let beaten: Vec<bool> = ctx.any_conflict(
             &work,
             |j| undecided(snapshot[j]),
-            |i, id, conflicts| {
-                let mine = (degree_now[i], ctx.priority(id));
-                conflicts.iter().all(|(j, idj)| {
-                    !undecided(snapshot[j]) || (degree_now[j], ctx.priority(idj)) > mine
-                })
-            },
+            |i, id, j, idj| (degree_now[j], ctx.priority(idj)) <= (degree_now[i], ctx.priority(id)),
         );
         let chosen: Vec<u32> = work
             .iter()
-            .zip(least)
-            .filter_map(|(&i, l)| l.then_some(i))
+            .zip(beaten)
+            .filter_map(|(&i, beaten)| (!beaten).then_some(i))
             .collect();
         // The kept of this round (flagged CANDIDATE) delete their undecided
         // neighbours: searched from the kept, owned and ghosts, rather than
@@ -89,33 +82,8 @@ pub fn resume(
             states[i as usize] |= state::DECIDED | state::CANDIDATE;
         }
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, states);
-        let snapshot: &[u8] = states;
         let fresh = |s: u8| s & (state::CANDIDATE | state::DELETED) == state::CANDIDATE;
-        let owned = ctx.store.owned(ctx.plan);
-        let reached: Vec<u32> = (0..ctx.plan.local_cells())
-            .into_par_iter()
-            .with_min_len(64)
-            .map_init(Neighbourhood::default, |nb, c| {
-                let mut out = Vec::new();
-                ctx.visit_cell(
-                    nb,
-                    c,
-                    Search::Gathered,
-                    |j| undecided(snapshot[j]) || fresh(snapshot[j]),
-                    |j| fresh(snapshot[j]),
-                    |_, _, conflicts| {
-                        out.extend(
-                            conflicts
-                                .iter()
-                                .filter(|&(j, _)| owned.contains(&j) && undecided(snapshot[j]))
-                                .map(|(j, _)| j as u32),
-                        );
-                    },
-                );
-                out
-            })
-            .flatten_iter()
-            .collect();
+        let reached = undecided_near(ctx, states, &owned, fresh);
         let mut doomed = 0u64;
         for &i in &reached {
             let s = &mut states[i as usize];
@@ -139,4 +107,39 @@ pub fn resume(
         *s &= !state::DECIDED;
     }
     Ok(())
+}
+
+/// The owned undecided neighbours of every held row (owned or ghost) whose
+/// state `from` selects, once per such pair (in cell order).
+fn undecided_near(
+    ctx: &Context,
+    states: &[u8],
+    owned: &std::ops::Range<usize>,
+    from: impl Fn(u8) -> bool + Sync,
+) -> Vec<u32> {
+    let cells = ctx.plan.local_cells();
+    (0..cells)
+        .into_par_iter()
+        .with_min_len(super::cells_per_task(cells))
+        .map_init(Neighbourhood::default, |nb, c| {
+            let mut out = Vec::new();
+            ctx.visit_cell(
+                nb,
+                c,
+                Search::InPlace,
+                |j| undecided(states[j]) || from(states[j]),
+                |j| from(states[j]),
+                |_, _, conflicts| {
+                    out.extend(
+                        conflicts
+                            .iter()
+                            .filter(|&(j, _)| owned.contains(&j) && undecided(states[j]))
+                            .map(|(j, _)| j as u32),
+                    );
+                },
+            );
+            out
+        })
+        .flatten_iter()
+        .collect()
 }
