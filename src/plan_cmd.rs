@@ -99,6 +99,9 @@ pub struct Sizing {
     pub memory: MemoryNeed,
     /// Bytes available per rank the check compares with (None: unknown).
     pub available: Option<f64>,
+    /// The ranks this machine's memory was shared by (None: the memory
+    /// per rank was given, or not read).
+    pub shared_by: Option<usize>,
     /// Bytes one halo message carries to one neighbour, per exchange.
     pub halo_bytes: f64,
     /// Neighbour messages a rank sends per exchange.
@@ -118,8 +121,25 @@ pub struct Sizing {
 /// memory (`options.memory_per_rank`, else what this machine has available).
 pub fn plan(scene: &Scene, options: &PlanOptions) -> Result<Sizing> {
     run::check_memory_variable()?;
-    let available = options.memory_per_rank.or_else(run::available_memory);
-    size(scene, options, available)
+    let sharing = ranks_sharing_this_machine(options);
+    let available = match options.memory_per_rank {
+        Some(bytes) => Some(bytes),
+        None => run::available_memory().map(|node| node / sharing as f64),
+    };
+    let mut sizing = size(scene, options, available)?;
+    if options.memory_per_rank.is_none() {
+        sizing.shared_by = Some(sharing);
+    }
+    Ok(sizing)
+}
+
+/// How many of the planned ranks would share this machine's memory, were
+/// the run launched here: as many as its cores hold at `threads` each
+/// (mpirun and SLURM fill a node's cores first), at least one. The run
+/// itself divides its node's memory among the ranks it finds there.
+pub fn ranks_sharing_this_machine(options: &PlanOptions) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    options.ranks.min((cores / options.threads.max(1)).max(1))
 }
 
 /// The figures for `available` bytes per rank (None: memory not checked),
@@ -227,6 +247,7 @@ pub fn size(scene: &Scene, options: &PlanOptions, available: Option<f64>) -> Res
         total: inserted.candidates,
         memory,
         available,
+        shared_by: None,
         halo_bytes,
         neighbours,
         insert_seconds: core(INSERT_NS_PER_CANDIDATE),
@@ -313,9 +334,13 @@ impl Sizing {
         );
         line(
             "memory available",
-            match self.available {
-                Some(a) => format!("{:.2} GiB per rank (the run refuses above 90 %)", gib(a)),
-                None => "unknown (not checked)".to_string(),
+            match (self.available, self.shared_by) {
+                (Some(a), Some(n)) if n > 1 => format!(
+                    "{:.2} GiB per rank: this machine's, shared by the {n} ranks its cores hold (--mem-per-rank for other nodes; the run refuses above 90 %)",
+                    gib(a)
+                ),
+                (Some(a), _) => format!("{:.2} GiB per rank (the run refuses above 90 %)", gib(a)),
+                (None, _) => "unknown (not checked)".to_string(),
             },
         );
         line(

@@ -35,7 +35,8 @@ pub struct PlanCli {
     /// Ranks the run will use [default: 1].
     #[arg(long, value_name = "N")]
     pub ranks: Option<usize>,
-    /// Memory each rank has, in GiB [default: what this machine has available].
+    /// Memory each rank has, in GiB [default: what this machine has available, shared by
+    /// as many of the ranks as its cores hold at --threads each, as when the run starts here].
     #[arg(long, value_name = "GIB")]
     pub mem_per_rank: Option<f64>,
 }

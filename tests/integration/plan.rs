@@ -308,3 +308,39 @@ fn a_relaxation_without_lists_is_the_same_on_1_2_3_ranks() {
         assert_same_particles(&reference, &file, &format!("{ranks} ranks without lists"));
     }
 }
+
+/// Without `--mem-per-rank` the plan divides this machine's memory (set
+/// here by `PACKGEN_MEMORY_GIB`) among the planned ranks its cores hold, as
+/// a run started here divides its node's memory among the ranks on it;
+/// `--mem-per-rank` is taken as given.
+#[test]
+fn the_planned_ranks_on_this_machine_share_its_memory() {
+    let dir = tempdir();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let scene = ["--box", "20,20,20", "--radius", "1"];
+    for (ranks, threads) in [(1usize, 1usize), (2, 1), (4, 1), (2, 2)] {
+        let (r, t) = (ranks.to_string(), threads.to_string());
+        let mut cmd = packgen();
+        cmd.arg("plan")
+            .args(scene)
+            .args(["--ranks", &r, "--threads", &t]);
+        cmd.env("PACKGEN_MEMORY_GIB", "8");
+        let out = run_in(dir.path(), cmd);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{ranks} x {threads}: {text}");
+        let sharing = ranks.min((cores / threads).max(1));
+        let per_rank = number(&text, "memory available");
+        assert!(
+            (per_rank - 8.0 / sharing as f64).abs() < 0.006,
+            "{ranks} x {threads} on {cores} cores: {per_rank}\n{text}"
+        );
+        assert_eq!(text.contains("shared by"), sharing > 1, "{text}");
+    }
+    let out = plan(
+        dir.path(),
+        &[&scene[..], &["--ranks", "2", "--mem-per-rank", "3"]].concat(),
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(number(&text, "memory available"), 3.0, "{text}");
+    assert!(!text.contains("shared by"), "{text}");
+}
