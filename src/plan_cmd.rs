@@ -43,9 +43,10 @@ pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
 /// at 1.68e8 (4 080 ns).
 pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 3_670.0;
 /// Priority, ns per candidate: 100.2 s for 7.16e6 candidates (box 0.1,
-/// F = 30, `7760a0e`); 31.9 s since its degrees are counted once a pair
-/// and its least test stops at the first lesser neighbour (2026-12-25).
-pub const PRIORITY_NS_PER_CANDIDATE: f64 = 4_450.0;
+/// F = 30, `7760a0e`); 16.8 s since each row counts its own degree by
+/// mask bits and the least test stops at the first lesser neighbour
+/// (2026-12-25).
+pub const PRIORITY_NS_PER_CANDIDATE: f64 = 2_350.0;
 /// Relaxation, ns per sphere and iteration: 104.1 s for 223 iterations of
 /// 1 018 715 spheres (`--box 1,1,1 --radius 0.0052 --periodic xyz
 /// --target-fraction 0.60 --threads 1`).

@@ -82,8 +82,8 @@ pub struct Cli {
     #[arg(long, value_name = "AXES")]
     pub periodic: Option<String>,
     /// 1 (keep in order, delete what overlaps), 2 (delete the most overlapped first),
-    /// priority (keep the least overlapped first: 0.39 at F = 30, but slow: about 4.5 µs
-    /// per candidate per core at scale, 32 s on one core for 1e5 spheres where relax
+    /// priority (keep the least overlapped first: 0.39 at F = 30, but slow: about 2.4 µs
+    /// per candidate per core at scale, 17 s on one core for 1e5 spheres where relax
     /// takes under 4 s; use it below about 1e5 spheres, and relax for more or above 0.40), or
     /// relax (place the
     /// spheres a target needs, then push them apart) [default: 2; relax for targets

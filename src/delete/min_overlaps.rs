@@ -26,7 +26,7 @@ use super::neighbourhood::Neighbourhood;
 use super::{load, set_bits, state, Context, Search};
 use crate::ghost;
 use crate::particles::CellRows;
-pub(super) mod counts;
+mod counts;
 
 use counts::{mark, round_end, Count};
 use rayon::prelude::*;
@@ -107,7 +107,9 @@ fn run_with<C: Count>(
     let alone = super::one_thread();
     let owned = ctx.store.owned(plan);
     let snapshot: &[u8] = states;
-    let count: Vec<C> = counts::count_conflicts(ctx, |i| alive(snapshot[i]));
+    let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
+    let set = |i: usize, n: u32| count[i - owned.start].add(n, alone);
+    ctx.conflict_counts(|i| alive(snapshot[i]), set);
     let slot = |i: usize| &count[i - owned.start];
     let top_count = |states: &[u8]| {
         let local = owned

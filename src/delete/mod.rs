@@ -70,8 +70,9 @@ pub enum Search {
     /// ([`window`]): for sweeps in which `include` only ever turns false
     /// (a row included once may be left out later, never the reverse) and
     /// whose rule reads every conflict's state again, since the columns it
-    /// keeps were gathered up to two cells earlier (algorithm 1's bands),
-    /// or whose rule counts only the later rows (algorithm 2's first count).
+    /// keeps were gathered up to two cells earlier (algorithm 1's bands).
+    /// [`Context::conflict_counts`] and [`Context::any_conflict`] slide it
+    /// too, over states that do not change during the pass.
     Window,
 }
 
@@ -227,6 +228,36 @@ impl<'a> Context<'a> {
             .into_par_iter()
             .with_min_len(least)
             .for_each_init(Neighbourhood::default, |nb, c| f(nb, c));
+    }
+
+    /// Calls `set(row, count)` for each owned candidate `alive` selects,
+    /// with its count of conflicts among the held candidates `alive`
+    /// selects, in parallel: each row counts its own, from the bits of the
+    /// gathered kernel's masks, on a gather slid along a row (`alive` must
+    /// not change meanwhile). Counting each pair once for both costs a
+    /// write per conflict, more than the tests it saves.
+    pub fn conflict_counts(
+        &self,
+        alive: impl Fn(usize) -> bool + Sync,
+        set: impl Fn(usize, u32) + Sync,
+    ) {
+        let (reach, radius) = (&self.reach, &self.store.radius);
+        self.for_each_cell(self.plan.owned_cells(), |nb, c| {
+            let rows = self.store.cell(c);
+            if !rows.clone().any(&alive) {
+                return;
+            }
+            if let Some(search) = &self.levels {
+                for i in rows.filter(|&i| alive(i)) {
+                    set(i, search.conflicts(nb, self, c, i, &alive).len() as u32);
+                }
+                return;
+            }
+            nb.gather_window(self.plan, self.store, c, &alive);
+            for e in nb.centre() {
+                set(nb.entry(e).0, nb.count_conflicts(e, reach, radius) as u32);
+            }
+        });
     }
 
     /// For each of `rows` (ascending), in parallel, whether `stop(row, id,

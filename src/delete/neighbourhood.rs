@@ -384,11 +384,12 @@ impl Neighbourhood {
     pub fn conflicts(&mut self, e: usize, reach: &Reach, radius: &CandidateRadii) -> Conflicts<'_> {
         let mut hits = std::mem::take(&mut self.hits);
         let mut n = 0;
-        self.scan_reach(e, reach, radius, |j| {
+        let write = |j: usize| {
             hits[n] = j as u32;
             n += 1;
             false
-        });
+        };
+        self.scan_reach(e, reach, radius, Visit(write));
         self.hits = hits;
         Conflicts {
             row: &self.row,
@@ -408,24 +409,32 @@ impl Neighbourhood {
         radius: &CandidateRadii,
         mut stop: impl FnMut(usize, u64) -> bool,
     ) -> bool {
-        self.scan_reach(e, reach, radius, |j| stop(self.row[j] as usize, self.id[j]))
+        let stop = |j: usize| stop(self.row[j] as usize, self.id[j]);
+        self.scan_reach(e, reach, radius, Visit(stop))
     }
 
-    /// Calls `hit(entry)` for the entries that overlap entry `e` by more
-    /// than the threshold, in entry order, until it returns true; returns
-    /// whether it did.
+    /// How many candidates overlap entry `e` by more than the threshold
+    /// (those [`Self::conflicts`] lists, counted by the bits of the blocks'
+    /// masks).
+    #[inline]
+    pub fn count_conflicts(&self, e: usize, reach: &Reach, radius: &CandidateRadii) -> usize {
+        self.scan_reach(e, reach, radius, Count)
+    }
+
+    /// Hands `hits` the entries that overlap entry `e` by more than the
+    /// threshold (block masks, entry order).
     #[inline(always)]
-    fn scan_reach(
+    fn scan_reach<H: Hits>(
         &self,
         e: usize,
         reach: &Reach,
         radius: &CandidateRadii,
-        hit: impl FnMut(usize) -> bool,
-    ) -> bool {
+        hits: H,
+    ) -> H::Out {
         match radius {
             CandidateRadii::Uniform(r) => {
                 let lim = (2.0 - reach.threshold) * r;
-                self.scan_uniform(e, reach.step, lim * lim, hit)
+                self.scan_uniform(e, reach.step, lim * lim, hits)
             }
             CandidateRadii::Coded { .. } => {
                 let t = reach.threshold;
@@ -435,7 +444,7 @@ impl Neighbourhood {
                     let lim = ri + rj - t * ri.min(rj);
                     lim * lim
                 };
-                self.scan(e, reach.step, limit2, hit)
+                self.scan(e, reach.step, limit2, hits)
             }
         }
     }
@@ -452,18 +461,17 @@ impl Neighbourhood {
         (&mut self.level_runs, &mut self.level_hits)
     }
 
-    /// Calls `hit(j)` for each entry `j` within `limit2(j, e)` (squared
-    /// distance) of entry `e`, in order, until it returns true; returns
-    /// whether it did. Blocks of `BLOCK` entries are tested without
-    /// branches into a bit mask; only the hits are then visited.
+    /// Hands `hits` the entries `j` within `limit2(j, e)` (squared
+    /// distance) of entry `e`: blocks of `BLOCK` entries are tested without
+    /// branches into bit masks.
     #[inline(always)]
-    fn scan(
+    fn scan<H: Hits>(
         &self,
         e: usize,
         step: [f64; 3],
         limit2: impl Fn(usize, usize) -> f64,
-        hit: impl FnMut(usize) -> bool,
-    ) -> bool {
+        hits: H,
+    ) -> H::Out {
         let (xi, yi, zi) = (self.x[e], self.y[e], self.z[e]);
         let (x, y, z) = (&self.x, &self.y, &self.z);
         let mask = |base: usize| {
@@ -480,7 +488,7 @@ impl Neighbourhood {
             }
             mask
         };
-        visit_hits(self.len, e, mask, hit)
+        hits.take(self.len, e, mask)
     }
 
     /// [`Self::scan`] with one limit for every entry, eight entries at a
@@ -489,13 +497,7 @@ impl Neighbourhood {
     /// scalars; algorithm 2's first count took 12 % less time with these).
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[inline(always)]
-    fn scan_uniform(
-        &self,
-        e: usize,
-        step: [f64; 3],
-        lim2: f64,
-        hit: impl FnMut(usize) -> bool,
-    ) -> bool {
+    fn scan_uniform<H: Hits>(&self, e: usize, step: [f64; 3], lim2: f64, hits: H) -> H::Out {
         let (x, y, z) = (&self.x, &self.y, &self.z);
         let centre = [x[e], y[e], z[e]];
         let end = self.len.div_ceil(BLOCK) * BLOCK;
@@ -505,19 +507,52 @@ impl Neighbourhood {
         let mask = |base: usize| unsafe {
             avx2::within([x, y, z].map(|a| a.as_ptr().add(base)), centre, step, lim2)
         };
-        visit_hits(self.len, e, mask, hit)
+        hits.take(self.len, e, mask)
     }
 
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     #[inline(always)]
-    fn scan_uniform(
-        &self,
-        e: usize,
-        step: [f64; 3],
-        lim2: f64,
-        hit: impl FnMut(usize) -> bool,
-    ) -> bool {
-        self.scan(e, step, |_, _| lim2, hit)
+    fn scan_uniform<H: Hits>(&self, e: usize, step: [f64; 3], lim2: f64, hits: H) -> H::Out {
+        self.scan(e, step, |_, _| lim2, hits)
+    }
+}
+
+/// What a scan does with the masks of its blocks.
+trait Hits {
+    type Out;
+    /// The entries of the first `n` (padded to blocks) whose bit is set in
+    /// `mask(block start)`, but `e`.
+    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> Self::Out;
+}
+
+/// Visits the hits in order with the closure until it returns true
+/// (whether it did).
+struct Visit<F>(F);
+
+impl<F: FnMut(usize) -> bool> Hits for Visit<F> {
+    type Out = bool;
+    #[inline(always)]
+    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> bool {
+        visit_hits(n, e, mask, self.0)
+    }
+}
+
+/// Counts the hits (padding entries lie beyond any reach).
+struct Count;
+
+impl Hits for Count {
+    type Out = usize;
+    #[inline(always)]
+    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> usize {
+        let mut count = 0;
+        for base in (0..n.div_ceil(BLOCK) * BLOCK).step_by(BLOCK) {
+            let mut mask = mask(base);
+            if (base..base + BLOCK).contains(&e) {
+                mask &= !(1 << (e - base));
+            }
+            count += mask.count_ones() as usize;
+        }
+        count
     }
 }
 
@@ -585,9 +620,10 @@ mod avx2 {
 mod tests {
     use super::*;
 
-    /// The AVX2 test of one limit finds the portable test's entries, in
-    /// the same order: gathered lattice coordinates of three cells a side,
-    /// padding, lengths around a block, limits met exactly by a pair.
+    /// The AVX2 test of one limit finds the portable test's entries, in the
+    /// same order, and counts as many by the bits of its masks: gathered
+    /// lattice coordinates of three cells a side, padding, lengths around a
+    /// block, limits met exactly by a pair.
     #[test]
     fn avx2_gathered_tests_equal_the_portable_ones() {
         let mut next = crate::rng::test_stream(0x9e37_79b9_7f4a_7c15u64);
@@ -627,14 +663,16 @@ mod tests {
                         false
                     };
                     if uniform {
-                        nb.scan_uniform(e, step, lim2, hit);
+                        nb.scan_uniform(e, step, lim2, Visit(hit));
                     } else {
-                        nb.scan(e, step, |_, _| lim2, hit);
+                        nb.scan(e, step, |_, _| lim2, Visit(hit));
                     }
                     hits
                 };
                 let portable = listed(false);
                 assert_eq!(portable, listed(true), "len {len}, entry {e}");
+                let counted = nb.scan_uniform(e, step, lim2, Count);
+                assert_eq!(counted, portable.len(), "len {len}, entry {e}");
                 pairs += portable.len();
             }
         }

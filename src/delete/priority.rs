@@ -5,13 +5,12 @@
 //! (degree, priority) is smaller than that of every undecided neighbour is
 //! kept, and the neighbours of kept particles are deleted.
 
-use super::min_overlaps::counts::count_conflicts;
 use super::neighbourhood::Neighbourhood;
 use super::{state, Context, Search};
 use crate::ghost;
 use crate::particles::CellRows;
 use rayon::prelude::*;
-use std::sync::atomic::AtomicU32;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 fn undecided(s: u8) -> bool {
     s & state::DECIDED == 0
@@ -49,16 +48,19 @@ pub fn resume(
     let mut degree = vec![0u32; n];
     let mut work = ctx.owned_where(|i| undecided(states[i]));
     let owned = ctx.store.owned(ctx.plan);
+    // Each round's counts, written in parallel (a row's by its cell's
+    // thread), then copied to `degree` for the halo refresh.
+    let counted: Vec<AtomicU32> = owned.clone().map(|_| AtomicU32::new(0)).collect();
     let mut round = done;
     loop {
         round += 1;
-        // Each pair of undecided neighbours counted once for both (the
-        // half search of algorithm 2's first count): cheaper than lowering
-        // the degrees from each deleted particle's own search.
+        // Counted afresh each round: cheaper than lowering the degrees
+        // from each deleted particle's own search.
         let snapshot: &[u8] = states;
-        let counted: Vec<AtomicU32> = count_conflicts(ctx, |i| undecided(snapshot[i]));
-        for (d, c) in degree[owned.clone()].iter_mut().zip(counted) {
-            *d = c.into_inner();
+        let set = |i: usize, n: u32| counted[i - owned.start].store(n, Ordering::Relaxed);
+        ctx.conflict_counts(|i| undecided(snapshot[i]), set);
+        for (d, c) in degree[owned.clone()].iter_mut().zip(&counted) {
+            *d = c.load(Ordering::Relaxed);
         }
         ghost::refresh_halo(ctx.plan, ctx.comm, ctx.store, &mut degree);
         let degree_now: &[u32] = &degree;

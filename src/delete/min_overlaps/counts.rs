@@ -10,14 +10,14 @@
 //! a one-thread run of 1.7e7 candidates).
 
 use super::{alive, gone};
-use crate::delete::{state, Context, Search};
+use crate::delete::{state, Context};
 use crate::measure::volume_fixed;
 use crate::particles::CellRows;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU16, AtomicU32, Ordering};
 
 /// An overlap count, atomic for the sweeps.
-pub(in crate::delete) trait Count: Sync + Send {
+pub(super) trait Count: Sync + Send {
     /// The plain integer of the same size.
     type Int: Copy + Into<u32> + Send + Sync;
     fn zero() -> Self;
@@ -32,53 +32,6 @@ pub(in crate::delete) trait Count: Sync + Send {
     fn plain(counts: &[Self]) -> &[Self::Int]
     where
         Self: Sized;
-}
-
-/// Each owned candidate's count of conflicts among the held candidates
-/// `alive` selects (owned-indexed; the others' counts are not read).
-pub(in crate::delete) fn count_conflicts<C: Count>(
-    ctx: &Context,
-    alive: impl Fn(usize) -> bool + Sync,
-) -> Vec<C> {
-    let alone = crate::delete::one_thread();
-    let owned = ctx.store.owned(ctx.plan);
-    let count: Vec<C> = owned.clone().into_par_iter().map(|_| C::zero()).collect();
-    let slot = |i: usize| &count[i - owned.start];
-    // On the single grid each pair is counted once, from its lower row,
-    // for both its candidates: a cell's search sees only its own and
-    // later cells' rows (and every ghost: a ghost is never searched
-    // from), which halves the work of this pass. The level search keeps
-    // the whole neighbourhood.
-    let half = ctx.level_search().is_none();
-    let ghost = |i: usize| !owned.contains(&i);
-    // The half's rows only leave as the cells go by, and nothing is
-    // deleted meanwhile, so the gather may slide along a row
-    // ([`Search::Window`]): the rows of the cell before, which a kept
-    // column still holds, are earlier than every searched row and are
-    // not counted (`j > i`).
-    ctx.for_each_cell(ctx.plan.owned_cells(), |nb, c| {
-        let first = ctx.store.cell_start[c] as usize;
-        ctx.visit_cell(
-            nb,
-            c,
-            Search::Window,
-            |i| alive(i) && (!half || i >= first || ghost(i)),
-            &alive,
-            |i, _, conflicts| {
-                let mut n = 0;
-                for (j, _) in conflicts.iter() {
-                    if !half || ghost(j) {
-                        n += 1;
-                    } else if j > i {
-                        n += 1;
-                        slot(j).add(1, alone);
-                    }
-                }
-                slot(i).add(n, alone);
-            },
-        )
-    });
-    count
 }
 
 macro_rules! count_impl {
