@@ -49,7 +49,8 @@ pub fn resume(
     let mut work = ctx.owned_where(|i| undecided(states[i]));
     let owned = ctx.store.owned(ctx.plan);
     // Each round's counts, written in parallel (a row's by its cell's
-    // thread), then copied to `degree` for the halo refresh.
+    // thread), then copied to `degree` for the halo refresh. A decided
+    // row keeps its last count: no least test reads it again.
     let counted: Vec<AtomicU32> = owned.clone().map(|_| AtomicU32::new(0)).collect();
     let mut round = done;
     loop {
