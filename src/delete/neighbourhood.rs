@@ -13,6 +13,9 @@ use crate::candidates::{CandidateRadii, Candidates};
 use crate::insert::{particle_id, OFFSET_BITS};
 use crate::plan::Plan;
 
+mod hits;
+use hits::{Count, Hits, Visit};
+
 /// One lattice unit in cell edges.
 pub(super) const UNIT: f64 = (1u64 << OFFSET_BITS) as f64;
 /// Entries tested together (a bit mask each): a fixed-length inner loop
@@ -517,72 +520,6 @@ impl Neighbourhood {
     }
 }
 
-/// What a scan does with the masks of its blocks.
-trait Hits {
-    type Out;
-    /// The entries of the first `n` (padded to blocks) whose bit is set in
-    /// `mask(block start)`, but `e`.
-    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> Self::Out;
-}
-
-/// Visits the hits in order with the closure until it returns true
-/// (whether it did).
-struct Visit<F>(F);
-
-impl<F: FnMut(usize) -> bool> Hits for Visit<F> {
-    type Out = bool;
-    #[inline(always)]
-    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> bool {
-        visit_hits(n, e, mask, self.0)
-    }
-}
-
-/// Counts the hits (padding entries lie beyond any reach).
-struct Count;
-
-impl Hits for Count {
-    type Out = usize;
-    #[inline(always)]
-    fn take(self, n: usize, e: usize, mask: impl Fn(usize) -> u32) -> usize {
-        let mut count = 0;
-        for base in (0..n.div_ceil(BLOCK) * BLOCK).step_by(BLOCK) {
-            let mut mask = mask(base);
-            if (base..base + BLOCK).contains(&e) {
-                mask &= !(1 << (e - base));
-            }
-            count += mask.count_ones() as usize;
-        }
-        count
-    }
-}
-
-/// Calls `hit(j)` for the entries `j` of the first `n` (padded to blocks)
-/// whose bit is set in `mask(block start)`, but `e`, in order, until it
-/// returns true; returns whether it did.
-#[inline(always)]
-fn visit_hits(
-    n: usize,
-    e: usize,
-    mask: impl Fn(usize) -> u32,
-    mut hit: impl FnMut(usize) -> bool,
-) -> bool {
-    let padded = n.div_ceil(BLOCK) * BLOCK;
-    for base in (0..padded).step_by(BLOCK) {
-        let mut mask = mask(base);
-        if (base..base + BLOCK).contains(&e) {
-            mask &= !(1 << (e - base));
-        }
-        while mask != 0 {
-            let k = mask.trailing_zeros() as usize;
-            if hit(base + k) {
-                return true;
-            }
-            mask &= mask - 1;
-        }
-    }
-    false
-}
-
 /// The gathered kernel's test in AVX2.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
 mod avx2 {
@@ -617,91 +554,4 @@ mod avx2 {
 }
 
 #[cfg(all(test, target_arch = "x86_64", target_feature = "avx2"))]
-mod tests {
-    use super::*;
-
-    /// The AVX2 test of one limit finds the portable test's entries, in the
-    /// same order, and counts as many by the bits of its masks: gathered
-    /// lattice coordinates of three cells a side, padding, lengths around a
-    /// block, limits met exactly by a pair.
-    #[test]
-    fn avx2_gathered_tests_equal_the_portable_ones() {
-        let mut next = crate::rng::test_stream(0x9e37_79b9_7f4a_7c15u64);
-        let step = [1.0 / 65_536.0, 0.75 / 65_536.0, 1.25 / 65_536.0];
-        let mut pairs = 0;
-        for len in 1usize..60 {
-            let padded = len.div_ceil(BLOCK) * BLOCK;
-            let mut nb = Neighbourhood::default();
-            let mut coordinate = |k: usize| {
-                if k < len {
-                    (next() % 196_608) as f64 - 65_536.0
-                } else {
-                    FAR
-                }
-            };
-            nb.x = (0..padded).map(&mut coordinate).collect();
-            nb.y = (0..padded).map(&mut coordinate).collect();
-            nb.z = (0..padded).map(&mut coordinate).collect();
-            nb.len = len;
-            for e in 0..len {
-                let lim2 = if next() % 3 == 0 {
-                    // Exactly the squared distance of a pair: not a conflict.
-                    let j = next() as usize % len;
-                    let d = [
-                        (nb.x[j] - nb.x[e]) * step[0],
-                        (nb.y[j] - nb.y[e]) * step[1],
-                        (nb.z[j] - nb.z[e]) * step[2],
-                    ];
-                    d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-                } else {
-                    (next() % 4096) as f64 / 1024.0
-                };
-                let listed = |uniform: bool| {
-                    let mut hits = Vec::new();
-                    let hit = |j| {
-                        hits.push(j);
-                        false
-                    };
-                    if uniform {
-                        nb.scan_uniform(e, step, lim2, Visit(hit));
-                    } else {
-                        nb.scan(e, step, |_, _| lim2, Visit(hit));
-                    }
-                    hits
-                };
-                let portable = listed(false);
-                assert_eq!(portable, listed(true), "len {len}, entry {e}");
-                let counted = nb.scan_uniform(e, step, lim2, Count);
-                assert_eq!(counted, portable.len(), "len {len}, entry {e}");
-                pairs += portable.len();
-            }
-        }
-        assert!(pairs > 1000, "the limits must find conflicts: {pairs}");
-    }
-
-    /// The runs inside the grid (built without the sort) are the sorted
-    /// construction's, on walls and periodic axes, long and short.
-    #[test]
-    fn runs_inside_the_grid_are_the_sorted_ones() {
-        use crate::grid::CellGrid;
-        for (len, periodic) in [(20.0, false), (20.0, true), (4.0, true), (6.0, false)] {
-            let grid = CellGrid::new([0.0; 3], [len; 3], [periodic; 3], 2.0);
-            let plan = Plan::new(grid, 0, 1).unwrap();
-            for axis in 0..3 {
-                for c in 0..plan.grid.n[axis] {
-                    let (a, b) = (Runs::along(&plan, axis, c), Runs::sorted(&plan, axis, c));
-                    let view = |r: &Runs| -> Vec<(usize, usize, [i64; 3], Option<usize>)> {
-                        r.iter()
-                            .map(|r| (r.first, r.len, r.offset, r.centre))
-                            .collect()
-                    };
-                    assert_eq!(
-                        view(&a),
-                        view(&b),
-                        "axis {axis}, cell {c}, {len} {periodic}"
-                    );
-                }
-            }
-        }
-    }
-}
+mod tests;
