@@ -39,9 +39,11 @@ pub const INSERT_NS_PER_CANDIDATE: f64 = 55.0;
 /// (460 ns); 361.9 s with half the bands (`83d11f8`, 431 ns).
 pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
 /// Algorithm 2, ns per candidate: 61.5 s for 1.68e7 candidates (box
-/// 0.2413, `1be45ca`); 349.3 s for the 8.55e7 the fullest of 2 ranks held
-/// at 1.68e8 (4 080 ns).
-pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 3_670.0;
+/// 0.2413, `1be45ca`); since the rounds decide in priority order (`2cf27e3`,
+/// 2 ranks of one thread), 16.6 s, 177.0 s and 1483.8 s of deletion for
+/// the fullest rank's share of 1.68e7, 1.68e8 and 1.68e9 candidates (about
+/// 1 980, 2 110 and 1 770 ns).
+pub const MIN_OVERLAPS_NS_PER_CANDIDATE: f64 = 2_000.0;
 /// Priority, ns per candidate: 100.2 s for 7.16e6 candidates (box 0.1,
 /// F = 30, `7760a0e`); 16.8 s since each row counts its own degree by
 /// mask bits and the least test stops at the first lesser neighbour

@@ -228,7 +228,7 @@ mod tests {
                     vec![0; n],
                     vec![1; n],
                     (0..n)
-                        .map(|i| (crate::rng::splitmix64(i as u64) % 3 == 0) as u8)
+                        .map(|i| crate::rng::splitmix64(i as u64).is_multiple_of(3) as u8)
                         .collect(),
                 ];
                 for states in picks {

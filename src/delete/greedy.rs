@@ -15,7 +15,7 @@
 //! its rank itself, so they need no search: 1.09e6 searches instead of
 //! 1.40e6 for the 1.19e6 candidates of `--box 100,100,100 --radius 1`.
 
-use super::{as_atomic, load, set_bits, state, Context, Search};
+use super::{as_atomic, load, set_bits, state, Context, Search, Verdict};
 use crate::particles::CellRows;
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
@@ -65,18 +65,18 @@ pub fn run_from(
             |s| alive(s) && (s & state::DECIDED != 0 || band(s) == b),
             |_, id, conflicts, s| {
                 let mine = ctx.priority(id);
-                let mut waiting = false;
+                let mut waiting = None;
                 for (j, idj) in conflicts.iter() {
                     let sj = load(s, j);
                     if alive(sj) && ctx.priority(idj) < mine {
                         if sj & state::DECIDED != 0 {
-                            return Some(true);
+                            return Verdict::Delete;
                         }
-                        waiting = true;
+                        waiting = Some(j);
                     }
                 }
-                if waiting {
-                    return None;
+                if let Some(j) = waiting {
+                    return Verdict::Wait(j);
                 }
                 // Kept: its undecided neighbours held here, all later (an
                 // earlier one would have made it wait), are deleted now,
@@ -92,7 +92,7 @@ pub fn run_from(
                         );
                     }
                 }
-                Some(false)
+                Verdict::Keep
             },
         );
         after_band(b, rounds, states)?;

@@ -18,12 +18,14 @@
 //! is kept as soon as one earlier marked neighbour is deleted (without
 //! waiting for the others), and a deleted one decides its later marked
 //! neighbours on this rank (kept) without their own search: 1.6 searches
-//! per deletion instead of 3.3 on the 1.19e6-candidate scene of the README.
+//! per deletion instead of 3.3 on the 1.19e6-candidate scene of the README
+//! (1.03 since the rounds decide in priority order, `super::resolve`).
 //! They are held in 16 bits when no count can exceed that (the usual case:
 //! a count is at most the candidates of 27 cells), else in 32.
 
 use super::neighbourhood::Neighbourhood;
-use super::{load, set_bits, state, Context, Search};
+use super::row_scan::prefetch_line;
+use super::{load, set_bits, state, Context, Search, Verdict};
 use crate::ghost;
 use crate::particles::CellRows;
 mod counts;
@@ -111,6 +113,12 @@ fn run_with<C: Count>(
     let set = |i: usize, n: u32| count[i - owned.start].add(n, alone);
     ctx.conflict_counts(|i| alive(snapshot[i]), set);
     let slot = |i: usize| &count[i - owned.start];
+    // The counts a search about to start will lower (a hint).
+    let ahead = |i: usize| {
+        if owned.contains(&i) {
+            prefetch_line(slot(i));
+        }
+    };
     let top_count = |states: &[u8]| {
         let local = owned
             .clone()
@@ -144,18 +152,20 @@ fn run_with<C: Count>(
                 include,
                 |_, id, conflicts, s| {
                     let mine = ctx.priority(id);
-                    let mut waits = false;
+                    let mut waits = None;
                     for (j, idj) in conflicts.iter() {
                         let sj = load(s, j);
                         if sj & state::CANDIDATE != 0 && ctx.priority(idj) < mine {
                             if sj & state::DELETED != 0 {
-                                return Some(false);
+                                return Verdict::Keep;
                             }
-                            waits |= sj & state::DECIDED == 0;
+                            if sj & state::DECIDED == 0 {
+                                waits = Some(j);
+                            }
                         }
                     }
-                    if waits {
-                        return None;
+                    if let Some(j) = waits {
+                        return Verdict::Wait(j);
                     }
                     // Lower its owned neighbours' counts; its undecided marked
                     // ones, all later (an earlier one would have made it wait),
@@ -169,8 +179,9 @@ fn run_with<C: Count>(
                             }
                         }
                     }
-                    Some(true)
+                    Verdict::Delete
                 },
+                ahead,
             );
         } else if any_marked {
             // A first round below the top: a marked candidate is decided
@@ -192,7 +203,7 @@ fn run_with<C: Count>(
                         let sj = s[j].load(Ordering::Acquire);
                         if sj & (state::CANDIDATE | state::DECIDED) == state::CANDIDATE {
                             if ctx.priority(idj) < mine {
-                                return None;
+                                return Verdict::Wait(j);
                             }
                         } else if gone(sj) && !owned.contains(&j) {
                             ghosts_gone += 1;
@@ -206,8 +217,13 @@ fn run_with<C: Count>(
                             }
                         }
                     }
-                    Some(delete)
+                    if delete {
+                        Verdict::Delete
+                    } else {
+                        Verdict::Keep
+                    }
                 },
+                ahead,
             );
         }
         // Every ghost deleted this round lowers the counts of its owned

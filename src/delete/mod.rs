@@ -19,6 +19,7 @@ pub mod levels;
 pub mod min_overlaps;
 pub mod neighbourhood;
 pub mod priority;
+mod resolve;
 pub mod row_scan;
 pub mod to_target;
 mod window;
@@ -45,6 +46,16 @@ pub mod state {
     pub const CANDIDATE: u8 = 4;
 }
 
+/// What a deletion rule makes of a candidate from its conflicts' states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    Delete,
+    Keep,
+    /// Not yet: it depends on the undecided candidate at this row (one of
+    /// them, if several).
+    Wait(usize),
+}
+
 /// Up to this many searched rows in a cell read the store in place
 /// ([`row_scan`]) under [`Search::InPlace`]; more share one gathered
 /// neighbourhood.
@@ -65,6 +76,8 @@ pub enum Search {
     /// and the included state only of those within reach; more share one
     /// gather. The choice when most rows are included (algorithm 2, whose
     /// rounds search one or two rows of a cell among rows still present).
+    /// [`Context::decide_cells`] with one radius on the single grid reads
+    /// every searched row in place, in priority order ([`resolve`]).
     InPlace,
     /// [`Search::Gathered`], the gather slid along a row of cells
     /// ([`window`]): for sweeps in which `include` only ever turns false
@@ -329,8 +342,8 @@ impl<'a> Context<'a> {
     }
 
     /// Decides every owned candidate for which `pending(state)` holds, by
-    /// `rule(row, id, conflicts, states)`, which returns `None` to wait,
-    /// `Some(true)` to delete, `Some(false)` to keep, from the conflicts
+    /// `rule(row, id, conflicts, states)`, which deletes, keeps or waits
+    /// for an undecided pending neighbour ([`Verdict`]), from the conflicts
     /// among the candidates for which `include(state)` holds (every pending
     /// one among them), found as `search` says. Decided candidates get
     /// `DECIDED` (and `DELETED`). Returns the number of halo exchange rounds.
@@ -340,15 +353,18 @@ impl<'a> Context<'a> {
         search: Search,
         pending: impl Fn(u8) -> bool + Sync,
         include: impl Fn(u8) -> bool + Sync,
-        rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
+        rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Verdict + Sync,
     ) -> u64 {
         let open = |s: u8| pending(s) && s & state::DECIDED == 0;
         let work = self.owned_cells_where(|i| open(states[i]));
-        self.decide_cells(work, states, search, pending, include, rule)
+        self.decide_cells(work, states, search, pending, include, rule, |_| ())
     }
 
     /// [`Self::decide`] where `work` (ascending) are the owned cells that
-    /// hold a pending candidate, already known.
+    /// hold a pending candidate, already known. `ahead(row)` hears of rows
+    /// a search is about to read, where visits are ordered ahead (a hint:
+    /// the rule may ask for the lines of its own arrays there).
+    #[allow(clippy::too_many_arguments)]
     pub fn decide_cells(
         &self,
         mut work: Vec<u32>,
@@ -356,17 +372,38 @@ impl<'a> Context<'a> {
         search: Search,
         pending: impl Fn(u8) -> bool + Sync,
         include: impl Fn(u8) -> bool + Sync,
-        rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Option<bool> + Sync,
+        rule: impl Fn(usize, u64, Conflicts, &[AtomicU8]) -> Verdict + Sync,
+        ahead: impl Fn(usize) + Sync,
     ) -> u64 {
         let open = |s: u8| pending(s) && s & state::DECIDED == 0;
         let alone = one_thread();
         // The gather tests every neighbouring row: by table, without a branch.
         let included: [bool; 256] = std::array::from_fn(|s| include(s as u8));
+        // In priority order where a single row can be searched in place,
+        // and depth first where one thread decides alone (see [`resolve`]).
+        let in_order = match (search, self.levels.is_none()) {
+            (Search::InPlace, true) => self.store.radius.uniform(),
+            _ => None,
+        };
+        let owned = self.store.owned(self.plan);
         let mut rounds = 0;
         loop {
             rounds += 1;
             loop {
                 let shared = as_atomic(states);
+                let included = |i: usize| included[load(shared, i) as usize];
+                let open_row = |i: usize| open(load(shared, i));
+                // A decision is final: released with its state, so that what
+                // the rule wrote before (algorithm 2's counts) is seen by
+                // whoever acquires the state.
+                let settle = |i: usize, verdict: Verdict| {
+                    let bits = state::DECIDED
+                        | match verdict {
+                            Verdict::Delete => state::DELETED,
+                            _ => 0,
+                        };
+                    set_bits(&shared[i], bits, alone, Ordering::Release);
+                };
                 // Sweeps in memory order (cache-friendly), decisions written
                 // in place. A rule decides only from earlier neighbours that
                 // are already decided, and those never change again, so a
@@ -376,30 +413,41 @@ impl<'a> Context<'a> {
                 let chunk = (work.len() / (8 * rayon::current_num_threads()).max(1)).clamp(1, 4096);
                 let decided: usize = work
                     .par_chunks(chunk)
-                    .map_init(Neighbourhood::default, |nb, part| {
-                        let mut n = 0;
-                        for &c in part {
-                            self.visit_cell(
-                                nb,
-                                c as usize,
-                                search,
-                                |i| included[load(shared, i) as usize],
-                                |i| open(load(shared, i)),
-                                |i, id, conflicts| {
-                                    if let Some(delete) = rule(i, id, conflicts, shared) {
-                                        let bits = state::DECIDED
-                                            | if delete { state::DELETED } else { 0 };
-                                        // Release: what the rule wrote before
-                                        // deciding (algorithm 2's counts) is
-                                        // seen by whoever acquires this state.
-                                        set_bits(&shared[i], bits, alone, Ordering::Release);
-                                        n += 1;
-                                    }
-                                },
-                            );
-                        }
-                        n
-                    })
+                    .map_init(
+                        || (Neighbourhood::default(), resolve::Stack::default()),
+                        |(nb, stack), part| {
+                            if let Some(r) = in_order {
+                                let rule =
+                                    |i, id, conflicts: Conflicts| rule(i, id, conflicts, shared);
+                                // Another thread may be deciding a row of
+                                // another part: only a thread alone follows
+                                // waits out of its part.
+                                let resolvable = |j: usize| owned.contains(&j) && open_row(j);
+                                return self.decide_part(
+                                    stack, part, shared, r, alone, included, resolvable, rule,
+                                    settle, &ahead,
+                                );
+                            }
+                            let mut n = 0;
+                            for &c in part {
+                                self.visit_cell(
+                                    nb,
+                                    c as usize,
+                                    search,
+                                    included,
+                                    open_row,
+                                    |i, id, conflicts| match rule(i, id, conflicts, shared) {
+                                        Verdict::Wait(_) => {}
+                                        verdict => {
+                                            settle(i, verdict);
+                                            n += 1;
+                                        }
+                                    },
+                                );
+                            }
+                            n
+                        },
+                    )
                     .sum();
                 let snapshot: &[u8] = states;
                 work.retain(|&c| self.store.cell(c as usize).any(|i| open(snapshot[i])));

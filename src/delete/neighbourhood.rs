@@ -60,6 +60,7 @@ pub struct Neighbourhood {
 
 /// The conflicts of one candidate: (row, id) of each, in gather order (the
 /// order is not the same on every rank: use them as a set).
+#[derive(Clone, Copy)]
 pub struct Conflicts<'a> {
     row: &'a [u32],
     id: &'a [u64],
@@ -126,17 +127,21 @@ fn axis_neighbours(plan: &Plan, axis: usize, c: usize) -> ([(usize, i64); 3], us
 /// offsets in cells along the other two (`order[0]`, `order[1]`).
 #[inline(always)]
 pub(super) fn for_each_line(plan: &Plan, cc: [usize; 3], mut f: impl FnMut(usize, u64, [i64; 2])) {
-    let [a, b, _] = plan.grid.order;
+    let g = &plan.grid;
+    let [a, b, d] = g.order;
     let (na, la) = axis_neighbours(plan, a, cc[a]);
     let (nb, lb) = axis_neighbours(plan, b, cc[b]);
     for &(xa, oa) in &na[..la] {
+        // `Plan::local_of_coords` and `CellGrid::index` of the line's
+        // first cell, by axis (an array built for them went through the
+        // stack and stalled the loads after it).
+        let Some(slot) = plan.slot_of(xa) else {
+            continue;
+        };
         for &(xb, ob) in &nb[..lb] {
-            let mut line = [0; 3];
-            line[a] = xa;
-            line[b] = xb;
-            if let Some(first_cell) = plan.local_of_coords(line) {
-                f(first_cell, plan.grid.index(line), [oa, ob]);
-            }
+            let first_cell = (slot * g.n[b] + xb) * g.n[d];
+            let first_key = (xa as u64 * g.n[b] as u64 + xb as u64) * g.n[d] as u64;
+            f(first_cell, first_key, [oa, ob]);
         }
     }
 }

@@ -139,17 +139,33 @@ fn sequential_check(len: [f64; 3], psd: &str, insertion_fraction: f64, levels: b
                 }
             }
         }
-        let mut states = vec![0u8; n];
         // The rounds' figures add up to what a pass over the deleted
         // candidates gives (their volume exactly, in fixed point).
-        let (mut deleted, mut volume, mut last_pairs) = (0, 0, u64::MAX);
-        min_overlaps::run(&ctx, &mut states, start, |round, _| {
-            deleted += round.deleted;
-            volume += round.deleted_volume;
-            last_pairs = round.overlapping_pairs;
-            Ok(())
-        })
-        .unwrap();
+        let run = || {
+            let mut states = vec![0u8; n];
+            let (mut deleted, mut volume, mut last_pairs) = (0, 0, u64::MAX);
+            min_overlaps::run(&ctx, &mut states, start, |round, _| {
+                deleted += round.deleted;
+                volume += round.deleted_volume;
+                last_pairs = round.overlapping_pairs;
+                Ok(())
+            })
+            .unwrap();
+            (states, deleted, volume, last_pairs)
+        };
+        // On one thread the rounds decide in priority order, depth first
+        // (`resolve`, one radius); on more, in sweeps.
+        let alone = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let (states_alone, ..) = alone.install(run);
+        let (states, deleted, volume, last_pairs) = run();
+        assert_eq!(
+            alive,
+            kept(&states_alone),
+            "{psd}, start {start:?}, one thread"
+        );
         assert_eq!(alive, kept(&states), "{psd}, start {start:?}");
         let gone: Vec<usize> = (0..n).filter(|&i| !alive[i]).collect();
         assert_eq!(deleted, gone.len() as u64, "{psd}");

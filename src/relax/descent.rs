@@ -196,7 +196,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
             let at_rest = self.rest.is_some_and(|r| self.max_force2 < r);
             let converged = self.max_overlap < tolerance || at_rest;
             let out_of_time = self.iteration >= limit;
-            let row_due = self.iteration % ROW_EVERY == 0;
+            let row_due = self.iteration.is_multiple_of(ROW_EVERY);
             let mut stalled = false;
             if row_due || (last && (converged || out_of_time)) {
                 let pairs = self.comm.sum_u64(self.stats.pair_ends) / 2;
@@ -212,7 +212,7 @@ impl<'a, P: FnMut(&str)> Minimiser<'a, P> {
                     stalled &= !converged;
                 }
                 let done = last && (converged || out_of_time || stalled);
-                if self.iteration % PROGRESS_EVERY == 0 || done {
+                if self.iteration.is_multiple_of(PROGRESS_EVERY) || done {
                     self.say(pairs, stalled);
                 }
             } else {

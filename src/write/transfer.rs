@@ -109,7 +109,10 @@ impl Transfer {
         data: &[T],
         row_len: usize,
     ) -> hdf5::Result<()> {
-        assert!(row_len > 0 && data.len() % row_len == 0, "ragged row block");
+        assert!(
+            row_len > 0 && data.len().is_multiple_of(row_len),
+            "ragged row block"
+        );
         let rows = (data.len() / row_len) as hsize_t;
         let mem_type = Datatype::from_type::<T>()?;
         hdf5::sync::sync(|| unsafe {

@@ -331,7 +331,7 @@ fn relaxation_trace_rows_follow_the_iterations_not_the_spheres() {
             .iter()
             .find(|d| d.0 == "relax")
             .map_or(0, |d| d.1.len() as u64);
-        let expected = last / 100 + 1 + u64::from(last % 100 != 0);
+        let expected = last / 100 + 1 + u64::from(!last.is_multiple_of(100));
         assert!(last > 100, "{edge}: a relaxation of {last} iterations");
         assert_eq!(rows, expected, "{edge}: {last} iterations, {rows} rows");
     }

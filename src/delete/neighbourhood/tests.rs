@@ -27,7 +27,7 @@ fn avx2_gathered_tests_equal_the_portable_ones() {
         nb.z = (0..padded).map(&mut coordinate).collect();
         nb.len = len;
         for e in 0..len {
-            let lim2 = if next() % 3 == 0 {
+            let lim2 = if next().is_multiple_of(3) {
                 // Exactly the squared distance of a pair: not a conflict.
                 let j = next() as usize % len;
                 let d = [
