@@ -39,7 +39,7 @@ pub const INSERT_NS_PER_CANDIDATE: f64 = 55.0;
 /// (460 ns); 361.9 s with half the bands (`83d11f8`, 431 ns).
 pub const GREEDY_NS_PER_CANDIDATE: f64 = 440.0;
 /// Algorithm 2, ns per candidate: 61.5 s for 1.68e7 candidates (box
-/// 0.2413, `1be45ca`); since the rounds decide in priority order (`2cf27e3`,
+/// 0.2413, `1be45ca`); since the rounds decide in priority order (`8e33936`,
 /// 2 ranks of one thread), 16.6 s, 177.0 s and 1483.8 s of deletion for
 /// the fullest rank's share of 1.68e7, 1.68e8 and 1.68e9 candidates (about
 /// 1 980, 2 110 and 1 770 ns).
