@@ -56,6 +56,26 @@ pub struct Neighbourhood {
     level_hits: Vec<u32>,
     /// Scratch of the searches without a gather.
     row_scan: RowScan,
+    /// The uniform scans run in AVX-512.
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", target_feature = "avx2")),
+        allow(dead_code)
+    )]
+    pub(super) avx512: Avx512,
+}
+
+/// Whether the CPU runs the AVX-512 kernels (found once, at construction).
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(
+    not(all(target_arch = "x86_64", target_feature = "avx2")),
+    allow(dead_code)
+)]
+pub(super) struct Avx512(pub(super) bool);
+
+impl Default for Avx512 {
+    fn default() -> Self {
+        Avx512(super::row_scan::avx512_available())
+    }
 }
 
 /// The conflicts of one candidate: (row, id) of each, in gather order (the
@@ -500,7 +520,7 @@ impl Neighbourhood {
     }
 
     /// [`Self::scan`] with one limit for every entry, eight entries at a
-    /// time in AVX2: the same f64 operations in the same order, so the
+    /// time in AVX2 or in one AVX-512 vector: the same f64 operations in the same order, so the
     /// same bits (the compiler's own vectors of the portable loop shuffle
     /// scalars; algorithm 2's first count took 12 % less time with these).
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
@@ -510,10 +530,17 @@ impl Neighbourhood {
         let centre = [x[e], y[e], z[e]];
         let end = self.len.div_ceil(BLOCK) * BLOCK;
         assert!(x.len() >= end && y.len() >= end && z.len() >= end);
+        if self.avx512.0 {
+            // SAFETY: the CPU has AVX-512 (`Avx512`), and every block read
+            // lies below `end`, within the arrays (asserted).
+            return unsafe {
+                kernels::scan_avx512([x, y, z], self.len, e, centre, step, lim2, hits)
+            };
+        }
         // SAFETY: the build enables AVX2, and every block read lies below
         // `end`, within the arrays (asserted).
         let mask = |base: usize| unsafe {
-            avx2::within([x, y, z].map(|a| a.as_ptr().add(base)), centre, step, lim2)
+            kernels::within_avx2([x, y, z].map(|a| a.as_ptr().add(base)), centre, step, lim2)
         };
         hits.take(self.len, e, mask)
     }
@@ -525,38 +552,9 @@ impl Neighbourhood {
     }
 }
 
-/// The gathered kernel's test in AVX2.
+/// The gathered kernel's uniform test in AVX2 and AVX-512.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-mod avx2 {
-    use std::arch::x86_64::*;
-
-    /// A bit per entry of the eight at `p` (x, y, z) whose squared distance
-    /// from `centre`, `((p - centre) * step)^2` summed x, y, z, is below
-    /// `lim2`.
-    #[inline(always)]
-    pub(super) unsafe fn within(
-        p: [*const f64; 3],
-        centre: [f64; 3],
-        step: [f64; 3],
-        lim2: f64,
-    ) -> u32 {
-        let half = |k: usize| {
-            let d: [__m256d; 3] = std::array::from_fn(|axis| {
-                let v = _mm256_loadu_pd(p[axis].add(4 * k));
-                _mm256_mul_pd(
-                    _mm256_sub_pd(v, _mm256_set1_pd(centre[axis])),
-                    _mm256_set1_pd(step[axis]),
-                )
-            });
-            let d2 = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
-                _mm256_mul_pd(d[2], d[2]),
-            );
-            _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d2, _mm256_set1_pd(lim2))) as u32
-        };
-        half(0) | half(1) << 4
-    }
-}
+mod kernels;
 
 #[cfg(all(test, target_arch = "x86_64", target_feature = "avx2"))]
 mod tests;

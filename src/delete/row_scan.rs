@@ -31,6 +31,14 @@ const BLOCK: usize = 8;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
+/// True when this CPU runs the AVX-512 kernels.
+pub(super) fn avx512_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return avx512::available();
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// Room the kernels may write past a scan's rows.
 #[cfg(target_arch = "x86_64")]
 const SPARE: usize = avx512::LANES;
@@ -67,10 +75,7 @@ impl Default for RowScan {
             hits: Vec::new(),
             found: 0,
             segments: std::array::from_fn(|_| Segment::default()),
-            #[cfg(target_arch = "x86_64")]
-            avx512: avx512::available(),
-            #[cfg(not(target_arch = "x86_64"))]
-            avx512: false,
+            avx512: avx512_available(),
         }
     }
 }

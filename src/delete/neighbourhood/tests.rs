@@ -1,10 +1,11 @@
-//! The gathered kernel's AVX2 test against the portable one, and the runs
+//! The gathered kernel's AVX2 and AVX-512 tests against the portable one, and the runs
 //! of cells along a row.
 
 use super::*;
 
-/// The AVX2 test of one limit finds the portable test's entries, in the
-/// same order, and counts as many by the bits of its masks: gathered
+/// The AVX2 test of one limit, and the AVX-512 one where this CPU has it,
+/// find the portable test's entries, in the same order, and count as many
+/// by the bits of their masks: gathered
 /// lattice coordinates of three cells a side, padding, lengths around a
 /// block, limits met exactly by a pair.
 #[test]
@@ -12,6 +13,11 @@ fn avx2_gathered_tests_equal_the_portable_ones() {
     let mut next = crate::rng::test_stream(0x9e37_79b9_7f4a_7c15u64);
     let step = [1.0 / 65_536.0, 0.75 / 65_536.0, 1.25 / 65_536.0];
     let mut pairs = 0;
+    // AVX2, and AVX-512 where this CPU has it.
+    let kernels = [false, true]
+        .into_iter()
+        .filter(|&wide| !wide || Avx512::default().0);
+    let kernels: Vec<bool> = kernels.collect();
     for len in 1usize..60 {
         let padded = len.div_ceil(BLOCK) * BLOCK;
         let mut nb = Neighbourhood::default();
@@ -39,7 +45,7 @@ fn avx2_gathered_tests_equal_the_portable_ones() {
             } else {
                 (next() % 4096) as f64 / 1024.0
             };
-            let listed = |uniform: bool| {
+            let listed = |nb: &Neighbourhood, uniform: bool| {
                 let mut hits = Vec::new();
                 let hit = |j| {
                     hits.push(j);
@@ -52,10 +58,21 @@ fn avx2_gathered_tests_equal_the_portable_ones() {
                 }
                 hits
             };
-            let portable = listed(false);
-            assert_eq!(portable, listed(true), "len {len}, entry {e}");
-            let counted = nb.scan_uniform(e, step, lim2, Count);
-            assert_eq!(counted, portable.len(), "len {len}, entry {e}");
+            let portable = listed(&nb, false);
+            for &wide in &kernels {
+                nb.avx512 = Avx512(wide);
+                assert_eq!(
+                    portable,
+                    listed(&nb, true),
+                    "len {len}, entry {e}, AVX-512 {wide}"
+                );
+                let counted = nb.scan_uniform(e, step, lim2, Count);
+                assert_eq!(
+                    counted,
+                    portable.len(),
+                    "len {len}, entry {e}, AVX-512 {wide}"
+                );
+            }
             pairs += portable.len();
         }
     }
