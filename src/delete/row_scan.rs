@@ -101,14 +101,14 @@ struct Segment {
 }
 
 /// True when no row of a line's cells can be within the limit: the least
-/// separations across axes `[a, b]` alone (`image` the cells' corner less
-/// the centre, offsets `0..UNIT`) already reach it. Exact: a row's squared
-/// distance sums, in rounded steps that never decrease, terms at least
-/// these two.
+/// separations across the line's two other axes alone (`images`, the
+/// cells' corner less the centre along each, offsets `0..UNIT`, lattice
+/// steps `steps`) already reach it. Exact: a row's squared distance sums,
+/// in rounded steps that never decrease, terms at least these two.
 #[inline(always)]
-fn out_of_reach(axes: [usize; 2], image: [i32; 3], limit: Limit) -> bool {
-    let least = axes.map(|axis| {
-        let lo = image[axis] as i64;
+fn out_of_reach(images: [i32; 2], steps: [f64; 2], limit: Limit) -> bool {
+    let least = [0, 1].map(|k| {
+        let lo = images[k] as i64;
         let hi = lo + UNIT as i64 - 1;
         let q = if lo > 0 {
             lo
@@ -117,7 +117,7 @@ fn out_of_reach(axes: [usize; 2], image: [i32; 3], limit: Limit) -> bool {
         } else {
             0
         };
-        let t = q as f64 * limit.step[axis];
+        let t = q as f64 * steps[k];
         t * t
     });
     least[0] + least[1] >= limit.lim2
@@ -274,12 +274,16 @@ impl RowScan {
         let mut slot = 0;
         let mut rows_held = 0;
         for_each_line(plan, cc, |first_cell, first_key, [oa, ob]| {
-            let mut image = [0i32; 3];
-            image[a] = (oa * unit - at_centre[a]) as i32;
-            image[b] = (ob * unit - at_centre[b]) as i32;
+            // Built whole, not by an index per axis: stores to single
+            // lanes and a load of the whole array after them defeat the
+            // store forwarding (a fifth of this function's samples in perf).
+            let (image_a, image_b) = (
+                (oa * unit - at_centre[a]) as i32,
+                (ob * unit - at_centre[b]) as i32,
+            );
             let first_slot = slot;
             slot += 3 * runs.iter().count();
-            if out_of_reach([a, b], image, limit) {
+            if out_of_reach([image_a, image_b], [limit.step[a], limit.step[b]], limit) {
                 return;
             }
             for ((run, &(image_d, rise)), k) in runs.iter().zip(&along).zip(0..) {
@@ -296,7 +300,15 @@ impl RowScan {
                         .wrapping_sub(bound(k) as u64);
                 }
                 prefetch(store, rows.start);
-                image[d] = image_d;
+                let image: [i32; 3] = std::array::from_fn(|axis| {
+                    if axis == a {
+                        image_a
+                    } else if axis == b {
+                        image_b
+                    } else {
+                        image_d
+                    }
+                });
                 rows_held += rows.len();
                 self.segments[segments] = Segment {
                     rows: rows.start as u32..rows.end as u32,

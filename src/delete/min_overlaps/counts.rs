@@ -81,12 +81,72 @@ count_impl!(AtomicU32, u32);
 /// Rows of a chunk of the passes.
 const CHUNK: usize = 1 << 14;
 
-/// Cells of a block of [`marked_cells`].
-const CELLS: usize = 1 << 10;
+/// The edges of a tile of the work, in cells: planes, rows of a plane,
+/// cells along a row (the fastest axis).
+const TILE: [usize; 3] = [4, 16, 32];
+
+/// The owned cells as tiles of [`TILE`] cells, each a set of lines of
+/// consecutive cells, in the order the round's work visits them.
+///
+/// A part of the work (4096 marked cells, see [`Context::decide_cells`])
+/// taken in memory order is a slab a few rows thick across a whole plane,
+/// and its searches read three planes' worth of rows: beyond the L2 cache,
+/// and at 10^8 (a plane of 27 MB per rank) beyond the L3 too. Tiles keep a
+/// part's neighbourhoods a few tiles deep. The order of the visits changes
+/// only the work, never a decision.
+struct Tiles {
+    /// Local slots of the owned planes.
+    planes: std::ops::Range<usize>,
+    /// Rows of a plane, cells of a row.
+    rows: usize,
+    along: usize,
+    /// Tiles along each of the three.
+    n: [usize; 3],
+}
+
+impl Tiles {
+    fn new(plan: &crate::plan::Plan) -> Self {
+        let pc = plan.grid.plane_cells();
+        let owned = plan.owned_cells();
+        let [_, b, d] = plan.grid.order;
+        let (rows, along) = (plan.grid.n[b], plan.grid.n[d]);
+        let planes = owned.start / pc..owned.end / pc;
+        let cells = [planes.len(), rows, along];
+        Tiles {
+            planes,
+            rows,
+            along,
+            n: std::array::from_fn(|k| cells[k].div_ceil(TILE[k])),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.n.iter().product()
+    }
+
+    /// Calls `f` with each line of tile `t` (local cells), in memory order.
+    fn lines(&self, t: usize, mut f: impl FnMut(std::ops::Range<usize>)) {
+        let k = [
+            t / (self.n[1] * self.n[2]),
+            t / self.n[2] % self.n[1],
+            t % self.n[2],
+        ];
+        let span = |k: usize, edge: usize, lo: usize, hi: usize| {
+            lo + k * edge..(lo + (k + 1) * edge).min(hi)
+        };
+        let cells = span(k[2], TILE[2], 0, self.along);
+        for slot in span(k[0], TILE[0], self.planes.start, self.planes.end) {
+            for row in span(k[1], TILE[1], 0, self.rows) {
+                let line = (slot * self.rows + row) * self.along;
+                f(line + cells.start..line + cells.end);
+            }
+        }
+    }
+}
 
 /// Marks the owned candidates still present whose count is at least `m`:
-/// returns the owned cells holding one (ascending, the round's work) and
-/// how many were marked.
+/// returns the owned cells holding one (the round's work, tile by tile:
+/// [`Tiles`]) and how many were marked.
 pub(super) fn mark<C: Count>(
     ctx: &Context,
     count: &[C],
@@ -111,15 +171,14 @@ pub(super) fn mark<C: Count>(
     if marked == 0 {
         return (Vec::new(), 0);
     }
-    let cells = ctx.plan.owned_cells();
-    let blocks = cells.len().div_ceil(CELLS);
+    let tiles = Tiles::new(ctx.plan);
     let snapshot: &[u8] = states;
-    let work = (0..blocks)
+    let work = (0..tiles.len())
         .into_par_iter()
-        .fold(Vec::new, |mut work, b| {
-            let lo = cells.start + b * CELLS;
-            let hi = (lo + CELLS).min(cells.end);
-            marked_cells(&ctx.store.cell_start, lo..hi, snapshot, &mut work);
+        .fold(Vec::new, |mut work, t| {
+            tiles.lines(t, |line| {
+                marked_cells(&ctx.store.cell_start, line, snapshot, &mut work)
+            });
             work
         })
         .reduce(Vec::new, |mut a, b| {
@@ -223,6 +282,34 @@ pub(super) fn round_end<C: Count>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The tiles' lines cover every owned cell once, on walls and periodic
+    /// slabs, one rank and three, edges that divide the grid and not.
+    #[test]
+    fn tiles_cover_the_owned_cells_once() {
+        use crate::grid::CellGrid;
+        use crate::plan::Plan;
+        for (len, periodic) in [([9.0, 40.0, 70.0], false), ([37.0, 33.0, 64.0], true)] {
+            let grid = CellGrid::new([0.0; 3], len, [periodic; 3], 1.0);
+            for ranks in [1, 3] {
+                for rank in 0..ranks {
+                    let plan = Plan::new(grid.clone(), rank, ranks).unwrap();
+                    let tiles = Tiles::new(&plan);
+                    let mut seen = vec![0u8; plan.local_cells()];
+                    for t in 0..tiles.len() {
+                        tiles.lines(t, |line| {
+                            assert!(!line.is_empty());
+                            line.for_each(|c| seen[c] += 1);
+                        });
+                    }
+                    for (c, &n) in seen.iter().enumerate() {
+                        let owned = plan.owned_cells().contains(&c);
+                        assert_eq!(n, owned as u8, "cell {c}, rank {rank} of {ranks}");
+                    }
+                }
+            }
+        }
+    }
 
     /// The cells found eight states at a time are those a plain test of
     /// each cell's rows finds: empty cells, cells shorter and longer than
