@@ -273,6 +273,7 @@ impl RowScan {
         let mut segments = 0;
         let mut slot = 0;
         let mut rows_held = 0;
+        let steps_ab = [limit.step[a], limit.step[b]];
         for_each_line(plan, cc, |first_cell, first_key, [oa, ob]| {
             // Built whole, not by an index per axis: stores to single
             // lanes and a load of the whole array after them defeat the
@@ -283,7 +284,7 @@ impl RowScan {
             );
             let first_slot = slot;
             slot += 3 * runs.iter().count();
-            if out_of_reach([image_a, image_b], [limit.step[a], limit.step[b]], limit) {
+            if out_of_reach([image_a, image_b], steps_ab, limit) {
                 return;
             }
             for ((run, &(image_d, rise)), k) in runs.iter().zip(&along).zip(0..) {

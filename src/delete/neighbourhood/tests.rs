@@ -14,10 +14,10 @@ fn avx2_gathered_tests_equal_the_portable_ones() {
     let step = [1.0 / 65_536.0, 0.75 / 65_536.0, 1.25 / 65_536.0];
     let mut pairs = 0;
     // AVX2, and AVX-512 where this CPU has it.
-    let kernels = [false, true]
+    let kernels: Vec<bool> = [false, true]
         .into_iter()
-        .filter(|&wide| !wide || Avx512::default().0);
-    let kernels: Vec<bool> = kernels.collect();
+        .filter(|&wide| !wide || Avx512::default().0)
+        .collect();
     for len in 1usize..60 {
         let padded = len.div_ceil(BLOCK) * BLOCK;
         let mut nb = Neighbourhood::default();
