@@ -40,7 +40,7 @@ fn stages(c: &mut Criterion) {
             b.iter(|| insert(plan, &params).unwrap())
         });
         let particles = insert(&plan, &params).unwrap();
-        let ctx = Context::new(&plan, &particles, &Local, 0.0, 1).unwrap();
+        let ctx = Context::new(&plan, &particles, &Local, 0.0, 1, 0.0).unwrap();
         group.bench_function(BenchmarkId::new("algorithm_1", &label), |b| {
             b.iter(|| {
                 let mut states = vec![0u8; particles.len()];

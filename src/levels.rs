@@ -152,6 +152,18 @@ impl Levels {
         radii: impl Iterator<Item = f64> + Clone,
         r_max: Option<f64>,
     ) -> Self {
+        Self::for_radii_gaining(comm, volume, radii, r_max, 0.0)
+    }
+
+    /// [`Levels::for_radii`], or the single grid when the levels' modelled
+    /// [`Levels::gain`] is below `least`. Collective.
+    pub fn for_radii_gaining(
+        comm: &dyn crate::comm::Comm,
+        volume: f64,
+        radii: impl Iterator<Item = f64> + Clone,
+        r_max: Option<f64>,
+        least: f64,
+    ) -> Self {
         let (lo, hi) = radii.clone().fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
             (lo.min(r), hi.max(r))
         });
@@ -163,7 +175,25 @@ impl Levels {
         }
         let local = class_counts(r_max, r_min, radii);
         let counts: Vec<u64> = local.iter().map(|&c| comm.sum_u64(c)).collect();
-        Levels::choose(r_max, &counts, volume)
+        Levels::choose_gaining(r_max, &counts, volume, least)
+    }
+
+    /// [`Levels::choose`], or the single grid when the levels' modelled
+    /// [`Levels::gain`] is below `least`.
+    pub fn choose_gaining(r_max: f64, counts: &[u64], volume: f64, least: f64) -> Self {
+        let levels = Levels::choose(r_max, counts, volume);
+        if levels.is_single() || levels.gain(counts, volume) >= least {
+            levels
+        } else {
+            Levels::single(r_max)
+        }
+    }
+
+    /// The modelled cost of a pass on the single grid over its cost on
+    /// these levels, for class counts `counts` in `volume` (1 for one
+    /// level).
+    pub fn gain(&self, counts: &[u64], volume: f64) -> f64 {
+        Levels::single(self.r_max).cost(counts, volume) / self.cost(counts, volume)
     }
 
     /// Cells of all level grids in a box of `volume`.
@@ -482,6 +512,28 @@ mod tests {
         assert_eq!(l.level_of(0.1), 1);
         assert_eq!(l.upper(1), 1.0 / 8.0);
         assert_eq!(class_of(1.0, 0.1), 3);
+    }
+
+    /// Levels that promise less than the least gain asked for are the
+    /// single grid (a deletion's [`crate::delete::levels::least_gain`]):
+    /// the class counts of `--psd lognormal:0.000910,0.25 --box
+    /// 0.1,0.1,0.1` (two levels, a modelled gain of about 3) and of the
+    /// 1:10 mixture in a box of 20 (about 100).
+    #[test]
+    fn levels_that_gain_less_than_asked_are_the_single_grid() {
+        let (narrow, volume) = ([131_677, 992_092, 72_750], 1e-3);
+        let l = Levels::choose(0.00247, &narrow, volume);
+        assert_eq!(l.len(), 2, "{l:?}");
+        let gain = l.gain(&narrow, volume);
+        assert!(gain > 2.0 && gain < 5.0, "{gain}");
+        assert!(Levels::choose_gaining(0.00247, &narrow, volume, 16.0).is_single());
+        assert_eq!(Levels::choose_gaining(0.00247, &narrow, volume, 0.0), l);
+        let bimodal = [6_375, 0, 0, 3_179_358];
+        let l = Levels::choose(1.0, &bimodal, 8000.0);
+        let gain = l.gain(&bimodal, 8000.0);
+        assert!(gain > 50.0, "{gain}");
+        assert_eq!(Levels::choose_gaining(1.0, &bimodal, 8000.0, 16.0), l);
+        assert_eq!(Levels::single(1.0).gain(&bimodal, 8000.0), 1.0);
     }
 
     #[test]

@@ -108,7 +108,8 @@ pub struct Context<'a> {
 
 impl<'a> Context<'a> {
     /// The context of a deletion, with the conflict search on levels of
-    /// cells when [`crate::levels::Levels::choose`] picks more than one.
+    /// cells when [`crate::levels::Levels::choose`] picks more than one
+    /// and they gain at least `least` ([`levels::least_gain`]).
     /// Collective.
     pub fn new(
         plan: &'a Plan,
@@ -116,9 +117,10 @@ impl<'a> Context<'a> {
         comm: &'a dyn Comm,
         threshold: f64,
         seed: u64,
+        least: f64,
     ) -> crate::Result<Self> {
         let mut ctx = Self::single(plan, store, comm, threshold, seed);
-        ctx.levels = LevelSearch::new(plan, comm, store)?;
+        ctx.levels = LevelSearch::new(plan, comm, store, least)?;
         Ok(ctx)
     }
 

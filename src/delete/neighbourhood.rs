@@ -50,10 +50,10 @@ pub struct Neighbourhood {
     /// gather.
     pub(super) window: Option<super::window::Window>,
     hits: Vec<u32>,
-    /// Scratch of the level search ([`super::levels`]): runs of cells and
-    /// hits in level order.
-    level_runs: Vec<(usize, usize)>,
-    level_hits: Vec<u32>,
+    /// Scratch of the level search ([`super::levels`]): the rows and ids
+    /// of a candidate's conflicts.
+    level_rows: Vec<u32>,
+    level_ids: Vec<u64>,
     /// Scratch of the searches without a gather.
     row_scan: RowScan,
     /// The uniform scans run in AVX-512.
@@ -84,33 +84,50 @@ impl Default for Avx512 {
 pub struct Conflicts<'a> {
     row: &'a [u32],
     id: &'a [u64],
-    hits: &'a [u32],
+    /// Entries of `row` and `id` that conflict; None: all of them.
+    hits: Option<&'a [u32]>,
 }
 
 impl<'a> Conflicts<'a> {
     /// The conflicts at entries `hits` of the arrays `row` and `id`.
     #[inline]
     pub fn new(row: &'a [u32], id: &'a [u64], hits: &'a [u32]) -> Self {
-        Conflicts { row, id, hits }
+        Conflicts {
+            row,
+            id,
+            hits: Some(hits),
+        }
+    }
+
+    /// Every entry of the arrays `row` and `id` (of one length).
+    #[inline]
+    pub fn listed(row: &'a [u32], id: &'a [u64]) -> Self {
+        debug_assert_eq!(row.len(), id.len());
+        Conflicts {
+            row,
+            id,
+            hits: None,
+        }
     }
 
     /// (row, id) of every conflicting candidate.
     #[inline]
     pub fn iter(&self) -> impl Iterator<Item = (usize, u64)> + 'a {
-        let (row, id) = (self.row, self.id);
-        self.hits
-            .iter()
-            .map(move |&e| (row[e as usize] as usize, id[e as usize]))
+        let (row, id, hits) = (self.row, self.id, self.hits);
+        (0..self.len()).map(move |k| {
+            let e = hits.map_or(k, |h| h[k] as usize);
+            (row[e] as usize, id[e])
+        })
     }
 
     /// Number of conflicts.
     pub fn len(&self) -> usize {
-        self.hits.len()
+        self.hits.map_or(self.row.len(), |h| h.len())
     }
 
     /// True when there are none.
     pub fn is_empty(&self) -> bool {
-        self.hits.is_empty()
+        self.len() == 0
     }
 }
 
@@ -118,7 +135,7 @@ impl<'a> Conflicts<'a> {
 /// (-1, 0, +1), wrapped on periodic axes. A periodic axis of one cell lists
 /// only the cell itself; one of two cells lists the other at both offsets
 /// (at most one image is within reach).
-fn axis_neighbours(plan: &Plan, axis: usize, c: usize) -> ([(usize, i64); 3], usize) {
+pub(super) fn axis_neighbours(plan: &Plan, axis: usize, c: usize) -> ([(usize, i64); 3], usize) {
     let g = &plan.grid;
     let n = g.n[axis];
     let wrap = g.periodic[axis] && n > 1;
@@ -422,7 +439,7 @@ impl Neighbourhood {
         Conflicts {
             row: &self.row,
             id: &self.id,
-            hits: &self.hits[..n],
+            hits: Some(&self.hits[..n]),
         }
     }
 
@@ -483,10 +500,10 @@ impl Neighbourhood {
         &mut self.row_scan
     }
 
-    /// The level search's scratch: runs and hits.
+    /// The level search's scratch: rows and ids of conflicts.
     #[inline]
-    pub fn level_scratch(&mut self) -> (&mut Vec<(usize, usize)>, &mut Vec<u32>) {
-        (&mut self.level_runs, &mut self.level_hits)
+    pub fn level_scratch(&mut self) -> (&mut Vec<u32>, &mut Vec<u64>) {
+        (&mut self.level_rows, &mut self.level_ids)
     }
 
     /// Hands `hits` the entries `j` within `limit2(j, e)` (squared

@@ -12,12 +12,12 @@ fn survivors(spheres: &[([f64; 3], f64)], algorithm: u8, visit_first: usize) -> 
     let plan = Plan::new(grid, 0, 1).unwrap();
     let (store, row_of) = Candidates::from_spheres(&plan, spheres);
     let first = |seed: u64| {
-        let ctx = Context::new(&plan, &store, &Local, 0.0, seed).unwrap();
+        let ctx = Context::new(&plan, &store, &Local, 0.0, seed, 0.0).unwrap();
         let p = |k: usize| ctx.priority(ctx.id(row_of[k]));
         (0..spheres.len()).all(|k| k == visit_first || p(visit_first) < p(k))
     };
     let seed = (0..).find(|&s| first(s)).unwrap();
-    let ctx = Context::new(&plan, &store, &Local, 0.0, seed).unwrap();
+    let ctx = Context::new(&plan, &store, &Local, 0.0, seed, 0.0).unwrap();
     let mut states = vec![0u8; store.len()];
     match algorithm {
         1 => {
@@ -92,7 +92,7 @@ fn sequential_check(len: [f64; 3], psd: &str, insertion_fraction: f64, levels: b
     let store = crate::candidates::insert(&plan, &params).unwrap();
     // The brute force sees the f64 centres and ids that are written out.
     let p = store.survivors(&plan, |_| true).unwrap();
-    let ctx = Context::new(&plan, &store, &Local, 0.0, 9).unwrap();
+    let ctx = Context::new(&plan, &store, &Local, 0.0, 9, 0.0).unwrap();
     assert_eq!(ctx.level_search().is_some(), levels, "{psd}");
     let n = p.len();
     let conflicts: Vec<Vec<usize>> = (0..n)

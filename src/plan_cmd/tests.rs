@@ -224,7 +224,7 @@ fn a_level_search_that_does_not_fit_falls_back_to_the_single_grid() {
     let wide = scene("box = [6.0, 6.0, 6.0]\npsd = \"lognormal:0.05,0.6\"\nalgorithm = \"1\"\n");
     let levels = run::deletion_bytes_per_candidate_of(&wide);
     let single = run::deletion_bytes_per_candidate(false, false, wide.insertion_fraction);
-    assert!(levels > single + 10.0, "{levels} {single}");
+    assert_eq!(levels, single + crate::delete::levels::BYTES_PER_CANDIDATE);
     let roomy = size(&wide, &options(1), None).unwrap();
     let per = |s: &Sizing| s.memory.per_item;
     assert_eq!(per(&roomy), levels);

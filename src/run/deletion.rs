@@ -200,22 +200,30 @@ impl Deletion<'_> {
     ) -> Result<()> {
         let (scene, plan, store, comm, progress) =
             (self.scene, self.plan, self.store, self.comm, self.progress);
-        // The level search's index where it fits beside the store; else
-        // the single grid, which finds the same conflicts more slowly.
-        // (One radius never searches on levels: nothing to check.)
+        // The level search where it fits beside the store; else the single
+        // grid, which finds the same conflicts more slowly. (One radius
+        // never searches on levels: nothing to check.)
+        let search = crate::delete::levels::bytes_per_candidate(crate::delete::levels::most_rows(
+            store,
+        ) as f64);
         let levels_fit = store.radius.uniform().is_some()
-            || super::size::extra_fits(
-                store.len() as f64 * crate::delete::levels::BYTES_PER_CANDIDATE,
-                comm,
-            );
+            || super::size::extra_fits(store.len() as f64 * search, comm);
+        let least = crate::delete::levels::least_gain(scene.algorithm);
         let ctx = if levels_fit {
-            Context::new(plan, store, comm, scene.overlap_threshold, scene.seed)?
+            Context::new(
+                plan,
+                store,
+                comm,
+                scene.overlap_threshold,
+                scene.seed,
+                least,
+            )?
         } else {
             Context::single(plan, store, comm, scene.overlap_threshold, scene.seed)
         };
-        if !levels_fit && crate::delete::levels::choose(plan, comm, store).len() > 1 {
+        if !levels_fit && crate::delete::levels::choose(plan, comm, store, least).len() > 1 {
             progress.say(|| {
-                "delete: conflict search on the single grid (the level search's index does not fit in memory)".to_string()
+                "delete: conflict search on the single grid (the level search does not fit in memory)".to_string()
             });
         }
         if let Some(search) = ctx.level_search() {

@@ -32,8 +32,7 @@ use crate::scene::Scene;
 /// of truth). `levels`: the conflict search runs on levels of cells
 /// ([`deletion_on_levels`]); it then holds
 /// [`crate::delete::levels::BYTES_PER_CANDIDATE`] more, counted at its
-/// bound (measured: 49 bytes per candidate above the base for
-/// `--psd lognormal:0.05,0.6 --box 6,6,6 --algorithm 1`, 69.5 planned).
+/// bound (16-bit rows: cells of up to 65 536 candidates).
 pub fn deletion_bytes_per_candidate(mono: bool, levels: bool, insertion_fraction: f64) -> f64 {
     let search = if levels && !mono {
         crate::delete::levels::BYTES_PER_CANDIDATE
@@ -59,7 +58,8 @@ pub const SURVIVOR_SHARE_AT_F1: f64 = 0.5;
 pub fn deletion_bytes_per_candidate_of(scene: &Scene) -> f64 {
     let volume: f64 = scene.box_len.iter().product();
     let candidates = scene.insertion_fraction * volume / scene.sizes.mean_volume();
-    let levels = deletion_on_levels(&scene.sizes, candidates, volume);
+    let least = crate::delete::levels::least_gain(scene.algorithm);
+    let levels = deletion_on_levels(&scene.sizes, candidates, volume, least);
     deletion_bytes_per_candidate(scene.sizes.is_mono(), levels, scene.insertion_fraction)
 }
 
@@ -87,13 +87,15 @@ pub fn extra_fits(extra: f64, comm: &dyn Comm) -> bool {
 
 /// Whether the deletion of about `candidates` of `sizes` in a box of
 /// `volume` searches for conflicts on levels of cells: the levels
-/// [`crate::levels::Levels::choose`] picks for the expected counts of each
-/// size class (from the distribution's fixed sample), as the run picks
-/// them from the counts it drew.
+/// [`crate::levels::Levels::choose_gaining`] picks for the expected counts
+/// of each size class (from the distribution's fixed sample) and the
+/// algorithm's least gain `least` ([`crate::delete::levels::least_gain`]),
+/// as the run picks them from the counts it drew.
 pub fn deletion_on_levels(
     sizes: &crate::psd::SizeDistribution,
     candidates: f64,
     volume: f64,
+    least: f64,
 ) -> bool {
     if sizes.is_mono() {
         return false;
@@ -105,7 +107,7 @@ pub fn deletion_on_levels(
         .iter()
         .map(|share| (share * candidates).round() as u64)
         .collect();
-    crate::levels::Levels::choose(r_max, &counts, volume).len() > 1
+    crate::levels::Levels::choose_gaining(r_max, &counts, volume, least).len() > 1
 }
 
 /// Bytes a rank holds whatever its scene: the program, Open MPI and HDF5
