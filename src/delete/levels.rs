@@ -141,7 +141,7 @@ pub struct LevelSearch {
 /// 0.15,0.15,0.15` (gain 3.0) deleted in 3.1 s on the single grid and 12.1
 /// s on levels, `discrete:0.1@0.998,1.0@0.002 --box 20,20,20` (gain 104) in
 /// 29.1 and 6.5 s, `lognormal:0.05,0.6 --box 6,6,6` (gain 39) in 4.6 and
-/// 1.4 s: even at about 16. Algorithm 2 gathers per cell and gained on
+/// 1.4 s: even at a gain of about 12-16. Algorithm 2 gathers per cell and gained on
 /// levels at 3.0 too (52.5 s against 32.4 s); priority was not measured
 /// apart and keeps the levels whenever they are chosen.
 pub fn least_gain(algorithm: Algorithm) -> f64 {
