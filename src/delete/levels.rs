@@ -77,27 +77,25 @@ trait Row: Copy + Send + Sync + Default {
     fn get(self) -> usize;
 }
 
-impl Row for u16 {
-    #[inline(always)]
-    fn new(v: usize) -> Self {
-        v as u16
-    }
-    #[inline(always)]
-    fn get(self) -> usize {
-        self as usize
-    }
+/// [`Row`] for an unsigned integer type (the conversions are plain casts:
+/// the rows of a cell fit the type chosen for it).
+macro_rules! row {
+    ($t:ty) => {
+        impl Row for $t {
+            #[inline(always)]
+            fn new(v: usize) -> Self {
+                v as $t
+            }
+            #[inline(always)]
+            fn get(self) -> usize {
+                self as usize
+            }
+        }
+    };
 }
 
-impl Row for u32 {
-    #[inline(always)]
-    fn new(v: usize) -> Self {
-        v as u32
-    }
-    #[inline(always)]
-    fn get(self) -> usize {
-        self as usize
-    }
-}
+row!(u16);
+row!(u32);
 
 /// The held rows of every cell in (level, sub-cell) order.
 #[derive(Debug)]
